@@ -1,0 +1,134 @@
+"""The static graph a pipeline expands to: plain data, inspectable, serializable."""
+
+from __future__ import annotations
+
+import dataclasses
+import graphlib
+
+__all__ = ["Ref", "Node", "Graph", "build_order"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Ref:
+    """An input reference: the output of *node*, or its attribute *attr* (``prepare.mesh``)."""
+
+    node: str
+    attr: str | None = None
+
+    def __str__(self) -> str:
+        return self.node + (f".{self.attr}" if self.attr else "")
+
+
+@dataclasses.dataclass
+class Node:
+    """One node of the expanded graph (a swept node becomes one Node per value)."""
+
+    id: str
+    base: str
+    stage: str
+    impl: str
+    params: dict
+    inputs: dict[str, list[Ref]]
+    segments: tuple[str, ...] = ()
+    line: int | None = None
+    source: bool = False
+    sink: bool = False
+    plugin: str = "?"
+
+    @property
+    def constant(self) -> bool:
+        """A node with no inputs that is not the source: evaluated once per run."""
+        return not self.inputs and not self.source
+
+    def to_dict(self) -> dict:
+        return {
+            "id": self.id,
+            "stage": self.stage,
+            "impl": self.impl,
+            "plugin": self.plugin,
+            "params": self.params,
+            "inputs": {k: [str(r) for r in v] for k, v in self.inputs.items()},
+            "segments": list(self.segments),
+            "kind": "source" if self.source else "sink" if self.sink else "constant" if self.constant else "transform",
+        }
+
+
+@dataclasses.dataclass
+class Graph:
+    """A validated pipeline: nodes in topological order."""
+
+    name: str
+    description: str
+    file: str
+    seed: int
+    params: dict
+    nodes: dict[str, Node]
+    order: list[str]
+
+    def to_dict(self) -> dict:
+        return {
+            "pipeline": self.name,
+            "description": self.description,
+            "file": self.file,
+            "seed": self.seed,
+            "params": self.params,
+            "nodes": [self.nodes[n].to_dict() for n in self.order],
+        }
+
+    def downstream(self, node_id: str) -> set[str]:
+        """Every node that depends (transitively) on *node_id*."""
+        out: set[str] = set()
+        frontier = [node_id]
+        while frontier:
+            cur = frontier.pop()
+            for n in self.nodes.values():
+                if n.id not in out and any(r.node == cur for refs in n.inputs.values() for r in refs):
+                    out.add(n.id)
+                    frontier.append(n.id)
+        return out
+
+    def render(self) -> str:
+        """A human-readable listing of the expanded graph (``meshmark check``)."""
+        lines = [f"pipeline {self.name!r} ({len(self.nodes)} nodes after expansion) from {self.file}"]
+        if self.params:
+            lines.append("params: " + ", ".join(f"{k}={v!r}" for k, v in self.params.items()))
+        for nid in self.order:
+            n = self.nodes[nid]
+            ins = "; ".join(f"{k} <- {', '.join(str(r) for r in v)}" for k, v in n.inputs.items())
+            kind = "source" if n.source else "sink" if n.sink else ""
+            ps = ", ".join(f"{k}={v!r}" for k, v in n.params.items())
+            seg = f" +[{'/'.join(n.segments)}]" if n.segments else ""
+            lines.append(f"  {nid}: {n.stage}:{n.impl}{' (' + kind + ')' if kind else ''}{seg}")
+            if ins:
+                lines.append(f"      inputs  {ins}")
+            if ps:
+                lines.append(f"      params  {ps}")
+        return "\n".join(lines)
+
+
+def build_order(deps: dict[str, set[str]]) -> tuple[list[str], list[str] | None]:
+    """Topological order of *deps* (node -> prerequisites) in a stable order, or the cycle found.
+
+    Returns
+    -------
+    order : list of str
+        Nodes, prerequisites first (ties broken by declaration order).
+    cycle : list of str or None
+        ``[a, b, ..., a]`` when the graph has a cycle.
+    """
+    ts = graphlib.TopologicalSorter()
+    position = {n: i for i, n in enumerate(deps)}
+    for node, pre in deps.items():
+        ts.add(node, *sorted(p for p in pre if p in deps))
+    try:
+        ts.prepare()
+    except graphlib.CycleError as exc:
+        cycle = list(exc.args[1])
+        # graphlib reports the cycle with the repeated node last, edges reversed: a -> b means b needs a
+        return [], list(reversed(cycle))
+    order = []
+    while ts.is_active():
+        ready = sorted(ts.get_ready(), key=lambda n: position.get(n, 0))
+        order.extend(ready)
+        ts.done(*ready)
+    return order, None

@@ -1,0 +1,44 @@
+"""Shared fixtures: small closed-form meshes and the optional ../shared/models folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS = ROOT.parent / "shared" / "models"
+
+
+@pytest.fixture(scope="session")
+def models_dir() -> Path:
+    """The folder of shared test meshes; tests using it skip when it is absent."""
+    if not MODELS.is_dir():
+        pytest.skip(f"test meshes not found at {MODELS} (optional; see tests/README)")
+    return MODELS
+
+
+def shared_model(name: str) -> Path:
+    """Path of one shared model, skipping the test when it is absent."""
+    p = MODELS / name
+    if not p.exists():
+        pytest.skip(f"test mesh {name} not found in {MODELS}")
+    return p
+
+
+@pytest.fixture
+def tetrahedron():
+    V = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], dtype=float) / np.sqrt(3)
+    F = np.array([[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]], dtype=np.int64)
+    return V, F
+
+
+@pytest.fixture
+def octahedron():
+    V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=float)
+    F = np.array(
+        [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]],
+        dtype=np.int64,
+    )
+    return V, F
