@@ -39,7 +39,7 @@ from flow.stage import StageSpec
 
 __all__ = ["load_pipeline", "parse_overrides", "check_type", "TOP_KEYS", "NODE_KEYS"]
 
-TOP_KEYS = ("pipeline", "description", "seed", "params", "nodes")
+TOP_KEYS = ("pipeline", "description", "seed", "params", "secrets", "nodes")
 NODE_KEYS = ("stage", "impl", "params", "inputs", "sweep", "tag", "description")
 NODE_ID = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]*$")
 PARAM_REF = re.compile(r"\$\{([^}]*)\}")
@@ -212,6 +212,14 @@ def _refs_in(value) -> set[str]:
     return found
 
 
+def redact(text: str, secret_values) -> str:
+    """Replace every occurrence of a secret value in *text* by ``***``."""
+    for v in secret_values:
+        if v:
+            text = text.replace(v, "***")
+    return text
+
+
 def _segment_value(v) -> str:
     if isinstance(v, float):
         return repr(v)
@@ -283,6 +291,10 @@ def load_pipeline(
             problem(lines.get(key), None, f"unknown key {key!r}{did_you_mean(key, TOP_KEYS)}; allowed: {', '.join(TOP_KEYS)}")
 
     name = doc.get("pipeline") or Path(fname).stem
+    secrets = doc.get("secrets") or []
+    if not isinstance(secrets, list) or not all(isinstance(x, str) for x in secrets):
+        problem(lines.get("secrets"), None, "secrets must be a list of param names")
+        secrets = []
     seed = doc.get("seed", 0)
     if not isinstance(seed, int) or isinstance(seed, bool):
         problem(lines.get("seed"), None, f"seed must be an integer, got {seed!r}")
@@ -446,6 +458,9 @@ def load_pipeline(
     for line, node_id, name in unknown_refs:
         problem(line, node_id, f"unknown pipeline param ${{{name}}}{did_you_mean(name, params)}; "
                                f"params: {', '.join(params) or '(none)'}")
+    for sname in secrets:
+        if sname not in params:
+            problem(lines.get("secrets"), None, f"secret {sname!r} is not a param{did_you_mean(sname, params)}")
     for pname in params:
         if pname not in used_params:
             problem(pline.get(pname), None, f"param {pname!r} is not used by any node")
@@ -461,6 +476,9 @@ def load_pipeline(
         problem(bases[cycle[0]]["line"], cycle[0], f"cycle: {' -> '.join(cycle)}")
 
     if problems:
+        secret_values = [str(params[n]) for n in secrets if n in params and params[n] not in (None, "")]
+        for p in problems:
+            p.message = redact(p.message, secret_values)
         raise ConfigError(problems)
 
     # expand sweeps
@@ -489,5 +507,5 @@ def load_pipeline(
     order, _ = build_order({n: {r.node for refs in node.inputs.values() for r in refs} for n, node in nodes.items()})
     return Graph(
         name=str(name), description=str(doc.get("description") or ""), file=fname, seed=int(seed),
-        params=params, nodes=nodes, order=order,
+        params=params, nodes=nodes, order=order, secrets=tuple(secrets),
     )

@@ -67,6 +67,7 @@ def run_pipeline(
     force: bool = False,
     plugins: PluginSet | None = None,
     argv: list[str] | None = None,
+    source_items=None,
 ) -> tuple[RunResult, Path]:
     """Validate and run a pipeline; returns the result and the run folder.
 
@@ -80,6 +81,8 @@ def run_pipeline(
         Run folder (default ``runs/<name>-<timestamp>``).
     collect : tuple of str
         Node ids whose per-item outputs are kept in ``result.outputs`` (the Python API uses this).
+    source_items : iterable, optional
+        Items (or :class:`flow.Emit`) fed in place of the source node's output.
     allowed_outputs : tuple of Path
         Files outside the run folder that stages may write (outputs named on the command line).
     """
@@ -100,6 +103,10 @@ def run_pipeline(
         force=force, pipeline_dir=path.resolve().parent, collect=frozenset(collect),
     )
     progress = make_progress(quiet, sys.stderr)
-    result = runner.run(graph, plugins.registry, settings, progress=progress, on_item=folder.item_done)
+    kwargs = {"source_items": source_items} if source_items is not None else {}
+    result = runner.run(graph, plugins.registry, settings, progress=progress, on_item=folder.item_done, **kwargs)
+    for f in result.failures:
+        f.error = graph.redacted(f.error)
+        f.detail = graph.redacted(f.detail)
     folder.finish(result)
     return result, run_dir

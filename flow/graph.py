@@ -64,16 +64,38 @@ class Graph:
     params: dict
     nodes: dict[str, Node]
     order: list[str]
+    secrets: tuple[str, ...] = ()
+
+    @property
+    def secret_values(self) -> list[str]:
+        """The values of secret params (never written to the run folder)."""
+        return [str(self.params[n]) for n in self.secrets if self.params.get(n) not in (None, "")]
+
+    def redacted(self, value):
+        """*value* (plain data) with every secret value replaced by ``***``."""
+        secrets = self.secret_values
+        if not secrets:
+            return value
+        if isinstance(value, str):
+            for s in secrets:
+                value = value.replace(s, "***")
+            return value
+        if isinstance(value, dict):
+            return {k: self.redacted(v) for k, v in value.items()}
+        if isinstance(value, list | tuple):
+            return [self.redacted(v) for v in value]
+        return value
 
     def to_dict(self) -> dict:
-        return {
+        return self.redacted({
             "pipeline": self.name,
             "description": self.description,
             "file": self.file,
             "seed": self.seed,
             "params": self.params,
+            "secrets": list(self.secrets),
             "nodes": [self.nodes[n].to_dict() for n in self.order],
-        }
+        })
 
     def downstream(self, node_id: str) -> set[str]:
         """Every node that depends (transitively) on *node_id*."""
@@ -91,12 +113,12 @@ class Graph:
         """A human-readable listing of the expanded graph (``meshmark check``)."""
         lines = [f"pipeline {self.name!r} ({len(self.nodes)} nodes after expansion) from {self.file}"]
         if self.params:
-            lines.append("params: " + ", ".join(f"{k}={v!r}" for k, v in self.params.items()))
+            lines.append("params: " + ", ".join(f"{k}={v!r}" for k, v in self.redacted(self.params).items()))
         for nid in self.order:
             n = self.nodes[nid]
             ins = "; ".join(f"{k} <- {', '.join(str(r) for r in v)}" for k, v in n.inputs.items())
             kind = "source" if n.source else "sink" if n.sink else ""
-            ps = ", ".join(f"{k}={v!r}" for k, v in n.params.items())
+            ps = ", ".join(f"{k}={v!r}" for k, v in self.redacted(n.params).items())
             seg = f" +[{'/'.join(n.segments)}]" if n.segments else ""
             lines.append(f"  {nid}: {n.stage}:{n.impl}{' (' + kind + ')' if kind else ''}{seg}")
             if ins:

@@ -66,15 +66,15 @@ class RunFolder:
         self.path = Path(path)
         self.path.mkdir(parents=True, exist_ok=True)
         self.graph = graph
-        self.started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+        self.started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
         self.manifest = {
             "pipeline": graph.name,
             "file": graph.file,
             "status": "running",
             "started": self.started,
             "executor": executor,
-            "argv": argv or [],
-            "params": graph.params,
+            "argv": graph.redacted(list(argv or [])),
+            "params": graph.redacted(graph.params),
             "seed": graph.seed,
             "versions": versions(),
             "plugins": plugins,
@@ -87,14 +87,14 @@ class RunFolder:
         atomic_write_text(self.path / "manifest.json", json.dumps(_jsonable(self.manifest), indent=2) + "\n")
 
     def item_done(self, record: dict) -> None:
-        self._items.write(json.dumps(_jsonable(record)) + "\n")
+        self._items.write(json.dumps(self.graph.redacted(_jsonable(record))) + "\n")
         self._items.flush()
 
     def finish(self, result) -> None:
         self._items.close()
         self.manifest.update(
             status="interrupted" if result.interrupted else ("ok" if result.ok else "failed"),
-            finished=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            finished=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             seconds=round(result.seconds, 3),
             items=len(result.items),
             items_failed=sum(1 for i in result.items if i["status"] != "ok"),
@@ -106,6 +106,7 @@ class RunFolder:
             failures=[{"node": f.node, "item": f.key, "error": f.error} for f in result.failures[:200]],
             sinks=result.sink_summaries,
         )
+        self.manifest = self.graph.redacted(_jsonable(self.manifest))
         self._write_manifest()
 
 

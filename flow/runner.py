@@ -397,8 +397,13 @@ class SinkSet:
         return summaries
 
 
-def iterate_source(graph: Graph, registry: StageRegistry, settings: RunSettings, stats: dict, failures: list):
-    """Yield ``(key, value)`` from the graph's source node, one at a time."""
+def iterate_source(graph: Graph, registry: StageRegistry, settings: RunSettings, stats: dict, failures: list,
+                   items: Iterable | None = None):
+    """Yield ``(key, value)`` from the graph's source node (or from *items*), one at a time.
+
+    *items* replaces the source node's output (the Python API feeds in-memory meshes this way,
+    through the very same graph).
+    """
     sources = [n for n in graph.order if graph.nodes[n].source]
     if not sources:
         yield ("run",), None
@@ -406,11 +411,14 @@ def iterate_source(graph: Graph, registry: StageRegistry, settings: RunSettings,
     sid = sources[0]
     node = graph.nodes[sid]
     st = stats.setdefault(sid, NodeStats())
-    fn = _Callable(node, registry.get(node.stage, node.impl), settings)
     t0 = time.perf_counter()
     index = 0
     try:
-        produced = fn((), {})[0]
+        if items is None:
+            fn = _Callable(node, registry.get(node.stage, node.impl), settings)
+            produced = fn((), {})[0]
+        else:
+            produced = items
         iterator: Iterable = produced if isinstance(produced, Iterable) and not isinstance(produced, str | bytes | dict) else [produced]
         for item in iterator:
             value = item.value if isinstance(item, Emit) else item
@@ -434,7 +442,7 @@ class LocalExecutor:
     name = "local"
 
     def run(self, graph: Graph, registry: StageRegistry, settings: RunSettings, *, progress=None,
-            on_item=None) -> RunResult:
+            on_item=None, source_items: Iterable | None = None) -> RunResult:
         from flow.progress import NullProgress
 
         progress = progress or NullProgress()
@@ -452,7 +460,7 @@ class LocalExecutor:
         source_id = next((n for n in graph.order if graph.nodes[n].source), None)
         progress.start(graph)
         try:
-            for key, value in iterate_source(graph, registry, settings, stats, failures):
+            for key, value in iterate_source(graph, registry, settings, stats, failures, source_items):
                 progress.item_started(key_str(key))
                 t0 = time.perf_counter()
                 st, fl, sink_calls, collected = processor.process(key, value, source_id)
