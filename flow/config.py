@@ -321,6 +321,7 @@ def load_pipeline(
     nlines = getattr(nodes_doc, "lines", {})
 
     used_params: set[str] = set()
+    unknown_refs: list[tuple[int, str, str]] = []
     bases: dict[str, dict] = {}
     for node_id, spec_doc in nodes_doc.items():
         line = nlines.get(node_id)
@@ -340,6 +341,9 @@ def load_pipeline(
             problem(line, node_id, "missing 'stage' (e.g. stage: wavelet.analyze)")
             continue
         impl = spec_doc.get("impl")
+        if isinstance(impl, str) and PARAM_REF.search(impl):
+            impl = _substitute(impl, params, lambda name, _n=node_id, _l=line: unknown_refs.append((_l, _n, name)))
+            used_params.update(_refs_in(spec_doc.get("impl")))
         if impl is not None and not isinstance(impl, str):
             problem(klines.get("impl", line), node_id, f"impl must be a string, got {impl!r}")
             continue
@@ -350,8 +354,6 @@ def load_pipeline(
             continue
         used_params |= _refs_in(spec_doc.get("params")) | _refs_in(spec_doc.get("sweep")) | _refs_in(spec_doc.get("tag"))
         bases[node_id] = {"doc": spec_doc, "spec": spec, "line": line, "klines": klines}
-
-    unknown_refs: list[tuple[int, str, str]] = []
 
     # params, inputs and sweeps of each node
     for node_id, b in bases.items():

@@ -159,6 +159,15 @@ def load_plugins(*, entry_points: bool = True, builtins: bool = True, extra: dic
             pm.register(_FamilyPlugin(module), name=name)
             infos[name] = PluginInfo(name, "meshmark", version, True)
 
+    if builtins and "meshmark.commands" not in blocked:
+        try:
+            commands = importlib.import_module(f"{BUILTIN_PACKAGE}.commands")
+        except ModuleNotFoundError:
+            commands = None
+        if commands is not None:
+            pm.register(commands, name="meshmark.commands")
+            infos["meshmark.commands"] = PluginInfo("meshmark.commands", "meshmark", version, True)
+
     if entry_points:
         for ep in md.entry_points(group=ENTRY_POINT_GROUP):
             dist = getattr(ep, "dist", None)

@@ -1,0 +1,160 @@
+"""The mesh commands of the CLI: ``embed``, ``extract``, ``inspect`` (and the compressor's).
+
+Each is a thin wrapper over :mod:`plugins.api`, which runs the shipped pipelines.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from flow import hookimpl
+from flow.config import parse_overrides
+
+KEY_HELP = "the secret key (or --key-file FILE, or the MESHMARK_KEY environment variable)"
+
+
+def _key(args) -> str:
+    if getattr(args, "key_file", None):
+        key = Path(args.key_file).read_text(encoding="utf-8").strip()
+    else:
+        key = args.key or os.environ.get("MESHMARK_KEY", "")
+    if not key:
+        raise ValueError("a key is required: --key KEY, --key-file FILE or MESHMARK_KEY")
+    return key
+
+
+def _add_key(p):
+    p.add_argument("--key", help=KEY_HELP)
+    p.add_argument("--key-file", help="read the key from this file")
+
+
+def cmd_embed(args, plugins) -> int:
+    from plugins import api
+
+    t0 = time.perf_counter()
+    given = [x for x in (args.message, args.image, args.bits) if x]
+    if len(given) > 1:
+        raise ValueError("give one payload: --message, --image or --bits")
+    inp, out = Path(args.input), Path(args.output)
+    if not inp.exists():
+        raise FileNotFoundError(f"input mesh {str(inp)!r} not found")
+    if out.resolve() == inp.resolve():
+        raise ValueError(f"refusing to overwrite the input {str(inp)!r}: choose another -o OUTPUT")
+    record = Path(args.record) if args.record else out.with_suffix(".mmrec")
+    if record.resolve() == inp.resolve():
+        raise ValueError("refusing to overwrite the input with the record")
+    params = parse_overrides(args.set)
+    marked = api.embed(inp, key=_key(args), message=args.message, image=args.image, bits=args.bits, output=out,
+                       record=record, target_rms=args.target_rms, ecc=args.ecc, force=args.force, params=params)
+    r = marked.report
+    summary = {
+        "output": str(out), "record": str(record),
+        "payload_bits": r["payload_bits"], "capacity_bits": r["capacity_bits"], "code": r.get("code"),
+        "vertices": r["vertices"], "faces": r["faces"], "rms_rel": r["rms_rel"], "hausdorff_rel": r["hausdorff_rel"],
+        "seconds": time.perf_counter() - t0,
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"marked {args.input} -> {out} ({r['payload_bits']} payload bits of {r['capacity_bits']}, "
+              f"RMS {r['rms_rel']:.2e} of the diagonal); record: {record}")
+    return 0
+
+
+def cmd_extract(args, plugins) -> int:
+    from plugins import api
+    from plugins.watermark.payload import write_png
+
+    t0 = time.perf_counter()
+    if not Path(args.suspect).exists():
+        raise FileNotFoundError(f"suspect mesh {args.suspect!r} not found")
+    if not Path(args.record).exists():
+        raise FileNotFoundError(f"record {args.record!r} not found")
+    found = api.extract(args.suspect, args.record, key=_key(args), threshold=args.threshold)
+    s = found.summary()
+    s["seconds"] = time.perf_counter() - t0
+    if args.image_out and found.payload is not None and found.payload.kind == "image":
+        write_png(args.image_out, found.payload.to_image())
+        s["image_out"] = args.image_out
+    if args.json:
+        print(json.dumps(s))
+    elif not found.decoded:
+        print(f"not decoded: {found.reason}")
+    else:
+        verdict = "DETECTED" if found.detected else "not detected"
+        print(f"{verdict}: p = {found.p_value:.3g} (log10 p = {found.log10_p:.1f}; threshold {found.threshold:g}); "
+              f"registration {s['registration'].get('kind')} residual {s['registration'].get('residual_rel', 0):.2e}")
+        if found.message is not None:
+            print(f"message: {found.message}")
+        elif found.payload is not None and found.payload.kind == "bits":
+            print(f"bits: {s['bits']}")
+        if found.crc_ok is not None:
+            print(f"error correction: {'CRC ok' if found.crc_ok else 'CRC FAILED: payload unreliable'}")
+    if not found.decoded:
+        print(f"warning: {found.reason}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_inspect(args, plugins) -> int:
+    from plugins import api
+
+    if not Path(args.mesh).exists():
+        raise FileNotFoundError(f"mesh {args.mesh!r} not found")
+    report = api.inspect(args.mesh)
+    if args.json:
+        print(json.dumps(report, default=str))
+        return 0
+    print(f"{args.mesh}: {report['vertices']} vertices, {report['faces']} faces, {report['components']} component(s), "
+          f"{report['holes']} hole(s), genus {report['genus']}, {'manifold' if report['manifold'] else 'NOT manifold'}")
+    for r in report.get("repairs", []):
+        print(f"  repair: {r['repair']} ({r['count']})")
+    if "parameterization" in report:
+        p = report["parameterization"]
+        print(f"  spherical map ({p['method']}): {p['flipped']} flipped triangles, {100 * p['low_density_area']:.1f} % "
+              f"of the area under 1/16 of the mean sample density, {p['seconds']:.2f} s")
+        print(f"  sampling level: {report['sampling_level']}")
+    if report.get("warning"):
+        print(f"  warning: {report['warning']}")
+    if report.get("problem"):
+        print(f"  cannot mark: {report['problem']}")
+        return 1
+    print("  ok: ready to mark" if report["ok"] else "  not ready")
+    return 0 if report["ok"] else 1
+
+
+@hookimpl
+def meshmark_cli_commands(subparsers):
+    p = subparsers.add_parser("embed", help="embed a keyed watermark into a mesh file")
+    p.add_argument("input")
+    p.add_argument("-o", "--output", required=True, help="the marked mesh (OBJ, PLY, OFF, STL by extension)")
+    _add_key(p)
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--message", help="a text or key to embed")
+    g.add_argument("--image", help="a logo image to embed (binarized, at most 128x128)")
+    g.add_argument("--bits", help="raw bits, e.g. 010011")
+    p.add_argument("--record", help="the record file (default: OUTPUT with suffix .mmrec)")
+    p.add_argument("--target-rms", type=float, default=2e-4, help="RMS displacement / bbox diagonal (default 2e-4)")
+    p.add_argument("--ecc", default="auto", choices=["auto", "none", "conv", "conv+rep"])
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="an embed.yaml param")
+    p.add_argument("--force", action="store_true", help="overwrite existing outputs; embed a payload over capacity")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(handler=cmd_embed)
+
+    p = subparsers.add_parser("extract", help="extract the watermark of a key from a suspect mesh")
+    p.add_argument("suspect")
+    p.add_argument("--record", required=True)
+    _add_key(p)
+    p.add_argument("--threshold", type=float, default=1e-6, help="detection threshold on the p-value")
+    p.add_argument("--image-out", help="write an extracted image payload as PNG")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(handler=cmd_extract)
+
+    p = subparsers.add_parser("inspect", help="will this mesh take a watermark? topology, repairs, map quality")
+    p.add_argument("mesh")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(handler=cmd_inspect)

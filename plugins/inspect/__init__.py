@@ -1,0 +1,1 @@
+"""``mesh.inspect``: will this mesh work, and how? Topology, repairs, map diagnostics, sampling."""

@@ -1,0 +1,71 @@
+"""Stage ``mesh.inspect``: the report behind ``meshmark inspect``."""
+
+from __future__ import annotations
+
+import time
+from typing import Literal
+
+from flow import StageContext, stage
+from plugins.mesh import Mesh
+from plugins.parameterize import stages as P
+from plugins.prepare import stages as prep
+from plugins.prepare.topology import topology_report
+from plugins.sample.sampling import choose_level
+
+
+@stage("mesh.inspect", "default")
+def inspect(
+    mesh: Mesh,
+    *,
+    parameterizer: Literal["cmcf", "progressive", "radial"] = "cmcf",
+    fill_holes_max: int = 200,
+    context: StageContext,
+) -> dict:
+    """Topology of the input, the repairs preparation makes, the spherical map's diagnostics
+    (``flipped``, ``low_density_area``, ``seconds``) and the sampling level; problems that stop
+    marking are reported under ``problem`` (with the fix to try), not raised."""
+    t0 = time.perf_counter()
+    topo = topology_report(mesh.V, mesh.F)
+    out = {
+        "name": mesh.name,
+        "vertices": topo["vertices"],
+        "faces": topo["faces"],
+        "components": topo["components"],
+        "holes": topo["boundary_loops"],
+        "hole_sizes": topo["boundary_loop_lengths"],
+        "genus": topo["genus"],
+        "manifold": topo["manifold"],
+        "closed": topo["closed"],
+        "unreferenced_vertices": topo["unreferenced_vertices"],
+        "duplicate_vertices": topo["duplicate_vertices"],
+        "non_manifold_edges": topo["non_manifold_edges"],
+        "non_manifold_vertices": topo["non_manifold_vertices"],
+        "repairs": [],
+        "ok": False,
+    }
+    try:
+        prepared = prep.prepare(mesh, fill_holes_max=fill_holes_max, context=context)
+    except ValueError as exc:
+        out.update(problem=str(exc), stage="mesh.prepare", seconds=time.perf_counter() - t0)
+        return out
+    out["repairs"] = prepared.repairs
+    out["prepared"] = {k: prepared.report_after[k] for k in ("vertices", "faces", "genus", "closed", "manifold")}
+    method = parameterizer
+    if prepared.report_after.get("genus"):
+        out["warning"] = (f"genus {prepared.report_after['genus']}: no bijective spherical map exists; "
+                          "falling back to the 'radial' parameterizer (not bijective)")
+        method = "radial"
+    fn = {"cmcf": P.sphere_cmcf, "progressive": P.sphere_progressive, "radial": P.sphere_radial}[method]
+    try:
+        sphere = fn(prepared.mesh, context=context)
+    except ValueError as exc:
+        out.update(problem=str(exc), stage="parameterize.sphere", seconds=time.perf_counter() - t0)
+        return out
+    d = sphere.diagnostics
+    out["parameterization"] = {"method": method, "bijective": sphere.bijective, "flipped": int(d["flipped"]),
+                               "low_density_area": float(d["low_density_area"]),
+                               "area_distortion": float(d["area_distortion"]), "seconds": float(d["seconds"])}
+    out["sampling_level"] = choose_level(prepared.mesh.n_vertices)
+    out["ok"] = bool(sphere.bijective or method == "radial")
+    out["seconds"] = time.perf_counter() - t0
+    return out

@@ -1,0 +1,257 @@
+"""Keyed spread-spectrum embedding in the bands of a spherical transform (the default embedder).
+
+The mark is a scalar normal-displacement field ``δ = T.synthesize(c)`` on the sphere samples,
+where ``c`` is zero except on the *carriers*: coefficients of the bands that survive the trip
+onto the mesh's vertices and back (their measured *round-trip gain*). Each carrier ``k`` holds
+one chip ``c_k = a_k s_k b_{j(k)}``:
+
+* ``s_k`` keyed ±1 spreading signs, ``j(k)`` a keyed interleaving of the carriers over the
+  channel bits (so a cropped region takes a few chips of many bits, never whole bits),
+* ``b_j = ±1`` the channel bits (the payload after CRC and convolutional coding), plus a keyed
+  *pilot* share of the carriers with ``b = +1`` whose correlation gives the detection
+  statistic (its null distribution is known: see :mod:`plugins.watermark.detect`),
+* ``a_k`` per-band amplitudes giving every carrier the same vertex-domain energy; one global
+  factor then sets the area-weighted RMS displacement to the target distortion.
+
+Extraction correlates the analysed measurement with the same keyed layout, weighting each chip
+by its band's gain (a matched filter), and hands the soft sums to the Viterbi decoder.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from plugins.watermark import keys
+from plugins.watermark.channel import Channel
+
+__all__ = ["CarrierPlan", "ChipLayout", "band_gains", "plan_carriers", "chip_layout", "synthesize_field",
+           "soft_bits", "refine_field"]
+
+GAIN_SEED = 0x6D6D  # gains are not secret: a fixed probe keeps them reproducible
+
+
+@dataclasses.dataclass
+class CarrierPlan:
+    """Which coefficients carry chips, with what amplitude and detection weight.
+
+    Attributes
+    ----------
+    index : (M,) int64
+        Coefficient rows of the carriers (band order).
+    amplitude : (M,) float
+        Relative chip amplitude (equal vertex-domain energy per chip).
+    weight : (M,) float
+        Matched-filter weight (the band's round-trip gain).
+    bands : list of dict
+        ``{name, level, size, gain, used}`` per band of the transform.
+    """
+
+    index: np.ndarray
+    amplitude: np.ndarray
+    weight: np.ndarray
+    bands: list
+
+    @property
+    def size(self) -> int:
+        return int(self.index.size)
+
+    def describe(self) -> list:
+        return self.bands
+
+
+@dataclasses.dataclass
+class ChipLayout:
+    """The keyed part: spreading signs and the carrier -> channel-bit interleaving."""
+
+    signs: np.ndarray  # (M,) ±1
+    slot: np.ndarray  # (M,) channel bit index, -1 for pilot chips
+    n_channel: int
+
+    @property
+    def pilot(self) -> np.ndarray:
+        return self.slot < 0
+
+
+def band_gains(transform, channel: Channel) -> list[dict]:
+    """Round-trip gain and vertex energy of each band, probed with a random ±1 band pattern.
+
+    ``gain = <analyze(roundtrip(synthesize(c))), c> / <c, c>`` on the band: 1 means the band's
+    coefficients come back intact after the mesh's vertices carry them; 0 that they are lost.
+    """
+    bands = list(transform.bands)
+    K = sum(b.size for b in bands)
+    rng = np.random.default_rng(GAIN_SEED)
+    C = np.zeros((K, len(bands)))
+    for j, b in enumerate(bands):
+        C[b.index, j] = rng.choice((-1.0, 1.0), size=b.size)
+    fields = transform.synthesize(C)
+    back = np.stack([channel.roundtrip(fields[:, j]) for j in range(len(bands))], axis=1)
+    analysed = transform.analyze(back)
+    matched = adjoint_synthesis(transform, back)
+    out = []
+    for j, b in enumerate(bands):
+        c = C[b.index, j]
+        gain = float(np.dot(analysed[b.index, j], c) / np.dot(c, c))
+        mf_gain = float(np.dot(matched[b.index, j], c) / np.dot(c, c))
+        energy = channel.rms(channel.displacement(fields[:, j])) ** 2 / b.size
+        out.append({"name": b.name, "kind": b.kind, "level": int(b.level), "size": int(b.size),
+                    "gain": gain, "mf_gain": mf_gain, "energy": float(energy)})
+    return out
+
+
+def adjoint_synthesis(transform, field: np.ndarray) -> np.ndarray:
+    """``S^T field``: correlation of a sample field with every synthesis basis function.
+
+    This is the matched filter of the chips (the interpolating wavelets' own analysis samples
+    single points and does not average noise; correlating with the primal basis functions does).
+    For the lifted wavelets it runs the lifting steps transposed, in O(N).
+    """
+    X = np.array(field, dtype=np.float64, copy=True)
+    flat = X.ndim == 1
+    if flat:
+        X = X[:, None]
+    ops = getattr(transform, "_ops", None)
+    if ops is None:
+        X = np.asarray(transform.synthesis_matrix()).T @ X
+    else:
+        for _, c, e, P, U in ops():  # synthesis runs these coarse-to-fine; its adjoint fine-to-coarse
+            X[:c] += P.T @ X[c:e]
+            if U is not None:
+                X[c:e] -= U.T @ X[:c]
+    return X[:, 0] if flat else X
+
+
+ENERGY = "gain"
+
+
+def plan_carriers(transform, channel: Channel, *, min_gain: float = 0.2, bands: list[str] | None = None) -> CarrierPlan:
+    """Select the carrier bands (gain >= min_gain, or the named *bands*) and their amplitudes."""
+    info = band_gains(transform, channel)
+    by_name = {b.name: b for b in transform.bands}
+    if bands is not None:
+        unknown = [n for n in bands if n not in by_name]
+        if unknown:
+            raise ValueError(f"unknown band(s) {unknown}; the transform has {list(by_name)}")
+    index, amplitude, weight = [], [], []
+    for b in info:
+        use = (b["name"] in bands) if bands is not None else (b["gain"] >= min_gain)
+        use = use and b["energy"] > 0 and b["gain"] > 0
+        b["used"] = bool(use)
+        if not use:
+            continue
+        rows = np.arange(by_name[b["name"]].index.start, by_name[b["name"]].index.stop)
+        index.append(rows)
+        # equal vertex energy per band (coarse bands survive smoothing and simplification best),
+        # or per carrier
+        per_chip = 1.0 / np.sqrt(b["energy"]) / (np.sqrt(rows.size) if ENERGY == "band" else 1.0)
+        if ENERGY == "gain":
+            per_chip *= b["gain"]
+        amplitude.append(np.full(rows.size, per_chip))
+        weight.append(np.full(rows.size, b["mf_gain"] if READ == "matched" else b["gain"]))
+    if not index:
+        gains = ", ".join("{}={:.3f}".format(b["name"], b["gain"]) for b in info)
+        raise ValueError(
+            f"no band of the {transform.name} transform survives the round trip onto this mesh "
+            f"(gains: {gains}); lower min_gain or use a finer mesh / coarser sampling"
+        )
+    return CarrierPlan(np.concatenate(index), np.concatenate(amplitude), np.concatenate(weight), info)
+
+
+def chip_layout(key, salt: bytes, n_carriers: int, n_channel: int, pilot_fraction: float) -> ChipLayout:
+    """Keyed signs and interleaving: a keyed share of carriers is pilot, the rest cycle over bits."""
+    if not 0.0 < pilot_fraction < 1.0:
+        raise ValueError(f"pilot_fraction must be in (0, 1), got {pilot_fraction!r}")
+    n_pilot = max(1, int(round(pilot_fraction * n_carriers)))
+    if n_carriers - n_pilot < n_channel:
+        raise ValueError(f"{n_carriers} carriers leave {n_carriers - n_pilot} chips for {n_channel} channel bits")
+    order = keys.keyed_permutation(key, "interleave", n_carriers, salt=salt)
+    slot = np.empty(n_carriers, dtype=np.int64)
+    slot[order[:n_pilot]] = -1
+    slot[order[n_pilot:]] = np.arange(n_carriers - n_pilot) % n_channel
+    signs = keys.keyed_signs(key, "signs", n_carriers, salt=salt).astype(np.float64)
+    return ChipLayout(signs, slot, int(n_channel))
+
+
+def synthesize_field(transform, plan: CarrierPlan, layout: ChipLayout, channel_bits: np.ndarray) -> np.ndarray:
+    """The unscaled normal field ``(N,)`` carrying *channel_bits* (0 -> +1, 1 -> -1)."""
+    antipodal = 1.0 - 2.0 * np.asarray(channel_bits, dtype=np.float64)
+    b = np.where(layout.pilot, 1.0, antipodal[np.maximum(layout.slot, 0)])
+    K = sum(band.size for band in transform.bands)
+    c = np.zeros((K, 1))
+    c[plan.index, 0] = plan.amplitude * layout.signs * b
+    return transform.synthesize(c)[:, 0]
+
+
+READ = "analysis"
+
+
+def chip_values(transform, plan: CarrierPlan, field: np.ndarray) -> np.ndarray:
+    """Carrier values ``(M,)`` of a measured normal field ``(N,)``."""
+    if READ == "matched":
+        return adjoint_synthesis(transform, np.asarray(field, dtype=np.float64))[plan.index]
+    return transform.analyze(np.asarray(field, dtype=np.float64)[:, None])[plan.index, 0]
+
+
+def combining_weights(values: np.ndarray, plan: CarrierPlan, band_of: np.ndarray) -> np.ndarray:
+    """Per-chip weights of maximal-ratio combining: expected chip amplitude over the band's noise.
+
+    The expected amplitude of chip ``k`` is ``gain × amplitude``; the noise variance of each band
+    is estimated robustly from the measured values themselves (median of squares), so bands an
+    attack has flooded (fine bands after smoothing) count for little. The weights depend only on
+    |values| and band membership, never on the keyed signs, so the detection statistic keeps its
+    null distribution.
+    """
+    expected = plan.weight * plan.amplitude
+    w = np.zeros_like(expected)
+    for b in np.unique(band_of):
+        sel = band_of == b
+        sigma2 = np.mean(values[sel] ** 2) + 1e-300
+        w[sel] = expected[sel] / sigma2
+    return w
+
+
+def band_index(plan: CarrierPlan) -> np.ndarray:
+    """Band number (position among the used bands) of each carrier."""
+    sizes = [b["size"] for b in plan.bands if b.get("used")]
+    return np.repeat(np.arange(len(sizes)), sizes)
+
+
+def soft_bits(values: np.ndarray, plan: CarrierPlan, layout: ChipLayout, weights: np.ndarray | None = None) -> np.ndarray:
+    """Matched-filter soft value per channel bit (positive = bit 0), from carrier values ``(M,)``."""
+    w = plan.weight * plan.amplitude if weights is None else weights
+    y = values * layout.signs * w
+    data = ~layout.pilot
+    return np.bincount(layout.slot[data], weights=y[data], minlength=layout.n_channel)
+
+
+def refine_field(transform, channel: Channel, plan: CarrierPlan, layout: ChipLayout, channel_bits: np.ndarray,
+                 field: np.ndarray, *, iterations: int = 2, margin: float = 0.5) -> np.ndarray:
+    """Informed embedding: boost the chips of the channel bits whose unattacked reading is weak.
+
+    The unattacked round trip is deterministic, so the embedder can read its own mark back and add
+    more of each bit whose soft value falls below ``margin`` × the median, keeping the total energy.
+    """
+    antipodal = 1.0 - 2.0 * np.asarray(channel_bits, dtype=np.float64)
+    base = synthesize_field(transform, plan, layout, channel_bits)
+    scale = 1.0
+    boost = np.ones(layout.n_channel)
+    out = field
+    for _ in range(iterations):
+        soft = soft_bits(chip_values(transform, plan, channel.roundtrip(out)), plan, layout) * antipodal
+        med = np.median(soft)
+        if med <= 0:
+            break
+        weak = soft < margin * med
+        if not weak.any():
+            break
+        boost[weak] *= np.clip(margin * med / np.maximum(soft[weak], 1e-3 * med), 1.0, 4.0)
+        b = np.where(layout.pilot, 1.0, antipodal[np.maximum(layout.slot, 0)] * boost[np.maximum(layout.slot, 0)])
+        K = sum(band.size for band in transform.bands)
+        c = np.zeros((K, 1))
+        c[plan.index, 0] = plan.amplitude * layout.signs * b
+        new = transform.synthesize(c)[:, 0]
+        scale = np.linalg.norm(base) / max(np.linalg.norm(new), 1e-300)
+        out = new * scale * (np.linalg.norm(field) / max(np.linalg.norm(base), 1e-300))
+    return out

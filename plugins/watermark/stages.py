@@ -1,0 +1,214 @@
+"""Stages of the watermark family: payload, embed (spread | paper), records, extract."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Literal
+
+import numpy as np
+
+from flow import StageContext, stage
+from plugins.mesh import Mesh, bounding_box_diagonal
+from plugins.prepare import Prepared, lift_to_input
+from plugins.watermark import embed as E
+from plugins.watermark import record as R
+from plugins.watermark.detect import DEFAULT_THRESHOLD
+from plugins.watermark.extract import Extraction, extract_marks
+from plugins.watermark.payload import Payload, builtin_logo
+
+EccKind = Literal["auto", "none", "conv", "conv+rep"]
+
+
+@dataclasses.dataclass(frozen=True)
+class PayloadSpec:
+    """What to embed, as asked; a logo sized to the mesh's capacity is resolved at embedding."""
+
+    kind: str
+    text: str | None = None
+    image: str | None = None
+    bits: str | None = None
+    logo_size: int = 0
+
+    def resolve(self, capacity_bits: int) -> Payload:
+        if self.kind == "text":
+            return Payload.from_text(self.text)
+        if self.kind == "bits":
+            return Payload.from_bits(self.bits)
+        if self.kind == "image":
+            return Payload.from_image(self.image, size=self.logo_size or None)
+        side = self.logo_size or max(4, min(128, int(math.isqrt(max(capacity_bits, 16)))))
+        return Payload("image", (builtin_logo((side, side)) > 127).astype(np.uint8).reshape(-1), (side, side))
+
+    def describe(self) -> dict:
+        return {"kind": self.kind, "logo_size": self.logo_size}
+
+
+@stage("watermark.payload", "default")
+def payload(
+    *,
+    message: str | None = None,
+    image: str | None = None,
+    bits: str | None = None,
+    logo_size: int = 0,
+    context: StageContext,
+) -> PayloadSpec:
+    """The payload: a text/key (``message``), an image file (``image``), raw ``bits``, or — when
+    none is given — meshmark's built-in logo, ``logo_size`` pixels square (0: as large as the mesh
+    carries, at most 128)."""
+    given = [n for n, v in (("message", message), ("image", image), ("bits", bits)) if v not in (None, "")]
+    if len(given) > 1:
+        raise ValueError(f"give one payload, got {', '.join(given)}")
+    if message:
+        spec = PayloadSpec("text", text=message)
+    elif image:
+        path = context.input_path(image)
+        if not path.exists():
+            raise FileNotFoundError(f"payload image {image!r} not found")
+        spec = PayloadSpec("image", image=str(path), logo_size=logo_size)
+    elif bits:
+        Payload.from_bits(bits)  # validate now
+        spec = PayloadSpec("bits", bits=bits)
+    else:
+        spec = PayloadSpec("logo", logo_size=logo_size)
+    return spec
+
+
+def _settings(target_rms, ecc, pilot_fraction, min_gain, min_chips, force) -> E.EmbedSettings:
+    return E.EmbedSettings(target_rms=target_rms, ecc=ecc, pilot_fraction=pilot_fraction, min_gain=min_gain,
+                           min_chips=min_chips, force=force)
+
+
+def _marked(prepared: Prepared, disp: np.ndarray, record: E.WatermarkRecord, pl: Payload, report: dict) -> E.Marked:
+    source = prepared.input
+    lifted = lift_to_input(disp, prepared.input_index)
+    V = source.V + lifted
+    diag = bounding_box_diagonal(source.V)
+    report = dict(report)
+    report.update(vertices=source.n_vertices, faces=source.n_faces,
+                  hausdorff_rel=float(np.sqrt((lifted**2).sum(1)).max() / diag) if diag else 0.0)
+    mesh = source.replace(V=V, meta={"watermark": {k: v for k, v in report.items() if k != "bands"}})
+    return E.Marked(mesh, record, pl, report, lifted)
+
+
+def _embed(embedder, coefficients, prepared, spec: PayloadSpec, key: str, settings: E.EmbedSettings) -> E.Marked:
+    sampling, transform = coefficients.sampling, coefficients.transform
+    if spec.kind == "logo":
+        from plugins.watermark import spread
+        from plugins.watermark.channel import Channel
+
+        plan = spread.plan_carriers(transform, Channel.from_sampling(sampling), min_gain=settings.min_gain)
+        cap = E.capacity(plan, settings)
+        pl = spec.resolve(cap["payload_bits_coded"] if settings.ecc != "none" else cap["payload_bits_uncoded"])
+    else:
+        pl = spec.resolve(0)
+    disp, record, report = embedder(sampling, transform, pl, key, settings)
+    return _marked(prepared, disp, record, pl, report)
+
+
+@stage("watermark.embed", "spread")
+def embed_spread(
+    coefficients,
+    prepared: Prepared,
+    payload: PayloadSpec,
+    *,
+    key: str,
+    target_rms: float = 2e-4,
+    ecc: EccKind = "auto",
+    pilot_fraction: float = 0.125,
+    min_gain: float = 0.2,
+    min_chips: int = 8,
+    force: bool = False,
+) -> E.Marked:
+    """Keyed spread-spectrum mark in the transform's bands, along the surface normals.
+
+    Error-correcting code (CRC-16 + K=7 convolutional code, repeated to fill the capacity),
+    keyed interleaving and spreading over the bands whose round-trip gain is at least
+    ``min_gain``, a keyed pilot for detection; strength set so the area-weighted RMS displacement
+    is ``target_rms`` × the bounding-box diagonal. Output: the input mesh (its own vertex order
+    and connectivity) with moved vertices, and the record extraction needs.
+    """
+    return _embed(E.embed_spread, coefficients, prepared, payload, key,
+                  _settings(target_rms, ecc, pilot_fraction, min_gain, min_chips, force))
+
+
+@stage("watermark.embed", "paper")
+def embed_paper(
+    coefficients,
+    prepared: Prepared,
+    payload: PayloadSpec,
+    *,
+    key: str,
+    target_rms: float = 2e-4,
+) -> E.Marked:
+    """The paper's rule (eqs. 3.13-3.14): v' = v + g_j F(v) w on the geometry coefficients.
+
+    F = (1/j) sqrt(|γ|) on detail bands, log on the approximation band, along each coefficient's
+    own direction; the payload bits repeated over all coefficients by a keyed interleaving; g set by
+    the target RMS distortion.
+    """
+    return _embed(E.embed_paper, coefficients, prepared, payload, key, E.EmbedSettings(target_rms=target_rms, ecc="none"))
+
+
+@stage("watermark.write-record", "default")
+def write_record(marked: E.Marked, *, path: str = "{name}.mmrec", key: str, context: StageContext) -> E.Marked:
+    """Write the record (``.mmrec``: versioned, checksummed, keyed MAC, never the key) beside the mesh."""
+    target = context.output_path(path.format(name=marked.mesh.name, key=context.key.replace("/", "_")))
+    R.write_record(target, marked.record.header, marked.record.arrays, key, force=context.force,
+                   salt=marked.record.salt)
+    return dataclasses.replace(marked, report={**marked.report, "record": str(target)})
+
+
+@stage("watermark.read-record", "default")
+def read_record(*, path: str, key: str, verify: bool = True, context: StageContext) -> E.WatermarkRecord:
+    """Read and verify a record file (checksum, key check, keyed MAC)."""
+    p = context.input_path(path)
+    header, arrays = R.read_record(p, key if verify else None)
+    if header.get("kind") != E.RECORD_KIND:
+        raise R.RecordError(f"{p} is a meshmark record file but not of a watermark (kind {header.get('kind')!r})")
+    return E.WatermarkRecord(header, dict(arrays))
+
+
+@stage("watermark.extract", "default")
+def extract(
+    suspect: Mesh,
+    record: E.WatermarkRecord,
+    expected=None,
+    *,
+    key: str,
+    threshold: float = DEFAULT_THRESHOLD,
+    erasure_rel: float = 5e-3,
+    verify_key: bool = True,
+) -> Extraction:
+    """Read the mark from a registered suspect: closest-point resampling at the reference samples,
+    analysis, keyed correlation, error correction; a detection p-value against ``threshold``.
+
+    ``expected`` (a marked model or a payload) is optional: when given, the result carries the
+    embedded bits so metrics can compute the bit error rate.
+    """
+    bits_in = None
+    if expected is not None:
+        pl = getattr(expected, "payload", expected)
+        bits_in = np.asarray(pl.bits)
+    reg = suspect.meta.get("registration", {})
+    return extract_marks(suspect.V, suspect.F, record, key, registration=reg, threshold=threshold,
+                         erasure_rel=erasure_rel, verify_key=verify_key, bits_in=bits_in)
+
+
+@stage("watermark.row", "default")
+def row(extraction: Extraction, *, context: StageContext) -> dict:
+    """One flat result row of an extraction (BER, detection, registration) for reports."""
+    s = extraction.summary()
+    out = {k: s[k] for k in ("decoded", "detected", "p_value", "log10_p", "z", "crc_ok", "erased_fraction")}
+    out["extract_seconds"] = s["seconds"]
+    reg = s.get("registration") or {}
+    out["registration"] = reg.get("kind", "none")
+    out["residual_rel"] = reg.get("residual_rel", 0.0)
+    if extraction.bits_in is not None:
+        n = extraction.bits_in.size
+        errors = int(np.sum(extraction.bits_out != extraction.bits_in.astype(np.int8)))
+        out.update(bits=n, bit_errors=errors, ber=errors / max(n, 1))
+        if extraction.channel_ber is not None:
+            out["channel_ber"] = extraction.channel_ber
+    out["key"] = context.key
+    return {k: v for k, v in out.items() if v is not None}
