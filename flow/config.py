@@ -16,6 +16,9 @@ A pipeline file::
         tag: attack=noise           # a lineage segment added to every item this node emits
         sweep: {intensity: "${strengths}"}   # one node per value, expanded when the graph is built
 
+A tag may name the node's params in braces (``tag: "attack={name}"``): each swept value then
+shows in the tag instead of as a separate ``name=value`` segment.
+
 Everything is checked before anything runs and every problem is reported at once, each with file,
 line and node id. The loader is YAML's safe loader: no Python tags, no code, no file inclusion.
 """
@@ -210,6 +213,16 @@ def _refs_in(value) -> set[str]:
         for v in value:
             found |= _refs_in(v)
     return found
+
+
+class _TagParams(dict):
+    """Formats ``{param}`` in a tag with the node's param values (unknown names stay as written)."""
+
+    def __missing__(self, name):
+        return "{" + name + "}"
+
+    def __getitem__(self, name):
+        return _segment_value(dict.__getitem__(self, name)) if name in self else self.__missing__(name)
 
 
 def redact(text: str, secret_values) -> str:
@@ -493,7 +506,11 @@ def load_pipeline(
         expansions[node_id] = []
         for combo in combos:
             swept = dict(zip(names, combo))
-            segs = ([b["tag"]] if b["tag"] else []) + [f"{n}={_segment_value(v)}" for n, v in swept.items()]
+            tag, in_tag = b["tag"], set()
+            if tag and "{" in tag:
+                in_tag = {n for n in names if "{" + n + "}" in tag}
+                tag = tag.format_map(_TagParams({**b["params"], **swept}))
+            segs = ([tag] if tag else []) + [f"{n}={_segment_value(v)}" for n, v in swept.items() if n not in in_tag]
             nid = node_id if not names else f"{node_id}[{','.join(f'{n}={_segment_value(v)}' for n, v in swept.items())}]"
             nodes[nid] = Node(
                 id=nid, base=node_id, stage=spec.stage, impl=spec.impl,

@@ -86,9 +86,11 @@ class Failure:
     error: str
     detail: str = ""
     upstream: bool = False
+    exception: BaseException | None = dataclasses.field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        return {"node": self.node, "key": self.key, "error": self.error, "detail": self.detail,
+                "upstream": self.upstream}
 
 
 @dataclasses.dataclass
@@ -281,13 +283,13 @@ class ItemProcessor:
                         stats.warnings.append(m)
             except Exception as exc:  # noqa: BLE001 - a failure on one item is data
                 inputs = ", ".join(f"{k}={describe_value(v)}" for k, v in kwargs.items())
-                msg = (f"node {nid!r} ({node.stage}:{node.impl} from {node.plugin}) failed on item "
-                       f"{key_str(okey) or '(run)'!r}: {type(exc).__name__}: {exc}")
+                item = f"on item {key_str(okey)!r}" if okey else "while setting up the run"
+                msg = f"node {nid!r} ({node.stage}:{node.impl} from {node.plugin}) failed {item}: {type(exc).__name__}: {exc}"
                 if inputs:
                     msg += f" [inputs: {inputs}]"
                 stats.failed += 1
                 stats.first_error = stats.first_error or msg
-                failures.append(Failure(nid, key_str(okey), msg, traceback.format_exc()))
+                failures.append(Failure(nid, key_str(okey), msg, traceback.format_exc(), exception=exc))
                 out[okey] = failures[-1]
             finally:
                 stats.seconds += time.perf_counter() - t0

@@ -12,7 +12,7 @@ params:
   message: ""
   image: ""
   bits: ""
-  target_rms: 0.0002
+  target_rms: 0.0003
   ecc: auto
   parameterizer: cmcf
   wavelet: butterfly-lifting

@@ -62,7 +62,10 @@ def _run(pipeline: str, params: dict, *, items, collect, out=None, allowed=(), f
                                        allowed_outputs=tuple(allowed), force=force, quiet=quiet)
         failures = [f for f in result.failures if not f.upstream]
         if failures:
-            raise StageFailed(failures[0].error)
+            exc = failures[0].exception
+            if isinstance(exc, ValueError | OSError):
+                raise exc  # the user's error (wrong key, bad mesh, over capacity ...) as itself
+            raise StageFailed(failures[0].error) from exc
         outputs = {n: next(iter(result.outputs.get(n, {}).values()), None) for n in collect}
         return outputs, run_dir
     finally:
@@ -79,7 +82,7 @@ def embed(
     bits: str | None = None,
     output: str | os.PathLike | None = None,
     record: str | os.PathLike | None = None,
-    target_rms: float = 2e-4,
+    target_rms: float = 3e-4,
     ecc: str = "auto",
     force: bool = False,
     params: dict | None = None,

@@ -138,7 +138,7 @@ def meshmark_cli_commands(subparsers):
     g.add_argument("--image", help="a logo image to embed (binarized, at most 128x128)")
     g.add_argument("--bits", help="raw bits, e.g. 010011")
     p.add_argument("--record", help="the record file (default: OUTPUT with suffix .mmrec)")
-    p.add_argument("--target-rms", type=float, default=2e-4, help="RMS displacement / bbox diagonal (default 2e-4)")
+    p.add_argument("--target-rms", type=float, default=3e-4, help="RMS displacement / bbox diagonal (default 3e-4)")
     p.add_argument("--ecc", default="auto", choices=["auto", "none", "conv", "conv+rep"])
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="an embed.yaml param")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs; embed a payload over capacity")

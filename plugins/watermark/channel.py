@@ -25,7 +25,9 @@ import scipy.sparse as sp
 
 from plugins.sample.sampling import SphericalSampling
 
-__all__ = ["Channel", "measure_normal_displacement", "vertex_areas"]
+__all__ = ["Channel", "measure_normal_displacement", "vertex_areas", "smoothed_hosts", "HOST_SMOOTHING_STEPS"]
+
+HOST_SMOOTHING_STEPS = (0, 1, 2, 3, 5, 7, 10, 14, 20, 25, 30, 40, 50)
 
 
 def vertex_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
@@ -122,3 +124,26 @@ def measure_normal_displacement(
     m = np.einsum("ij,ij->i", C - P, normals)
     m[~valid] = 0.0
     return m, valid, C
+
+
+def smoothed_hosts(V: np.ndarray, F: np.ndarray, steps=HOST_SMOOTHING_STEPS, lambda_: float = 0.1):
+    """Yield ``(k, V_k)``: the reference after ``k`` uniform Laplacian smoothing steps.
+
+    Non-blind extraction can subtract a host degraded the way the suspect was: smoothing moves a
+    surface far more than the mark does, so reading the mark against the *smoothed* reference
+    removes that interference (see :func:`plugins.watermark.extract.extract_marks`).
+    """
+    n = V.shape[0]
+    i = np.concatenate([F[:, 0], F[:, 1], F[:, 2], F[:, 1], F[:, 2], F[:, 0]])
+    j = np.concatenate([F[:, 1], F[:, 2], F[:, 0], F[:, 0], F[:, 1], F[:, 2]])
+    A = sp.csr_matrix((np.ones(i.size), (i, j)), shape=(n, n))
+    A.data[:] = 1.0
+    deg = np.asarray(A.sum(axis=1)).ravel()
+    W = sp.diags(1.0 / np.maximum(deg, 1.0)) @ A
+    Vk = np.array(V, dtype=np.float64)
+    done = 0
+    for k in sorted(steps):
+        while done < k:
+            Vk = Vk + lambda_ * (W @ Vk - Vk)
+            done += 1
+        yield k, Vk

@@ -76,12 +76,12 @@ class Marked:
 
 @dataclasses.dataclass(frozen=True)
 class EmbedSettings:
-    target_rms: float = 2.0e-4
+    target_rms: float = 3.0e-4
     ecc: str = "auto"
     pilot_fraction: float = 0.125
-    min_gain: float = 0.2
+    min_gain: float = 0.05
     min_chips: int = 8
-    refine: int = 2
+    refine: int = 6
     force: bool = False
 
 

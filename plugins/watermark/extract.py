@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from plugins.watermark import ecc, keys, spread
-from plugins.watermark.channel import measure_normal_displacement
+from plugins.watermark.channel import measure_normal_displacement, smoothed_hosts
 from plugins.watermark.detect import DEFAULT_THRESHOLD, correlation_statistic
 from plugins.watermark.embed import WatermarkRecord, transform_from_description
 from plugins.watermark.payload import Payload
@@ -117,6 +117,7 @@ def extract_marks(
     clip_rel: float = 5e-3,
     verify_key: bool = True,
     bits_in=None,
+    host_search: bool = True,
 ) -> Extraction:
     """Read the mark of *key* from a suspect mesh already registered into the reference frame.
 
@@ -139,6 +140,10 @@ def extract_marks(
         experiments turn this off to measure the statistic under wrong keys.
     bits_in : array, optional
         The embedded payload, when known, for BER reporting.
+    host_search : bool
+        Also read the mark against smoothed copies of the reference and keep the one that
+        explains the suspect best (least residual energy): smoothing attacks move the surface
+        far more than the mark, and a matching host removes that interference.
 
     Raises
     ------
@@ -159,6 +164,19 @@ def extract_marks(
     P = record.sample_points()
     normals = np.asarray(a["normals"])
     m, valid, C = measure_normal_displacement(P, normals, V, F, max_distance=erasure_rel * diag)
+    host_steps = 0
+    if host_search and valid.any():
+        Vr, Fr = np.asarray(a["V"]), np.asarray(a["F"])
+        corners, bary = Fr[np.asarray(a["sample_face"])], np.asarray(a["sample_bary"])
+        best = None
+        for k, Vk in smoothed_hosts(Vr, Fr):
+            Pk = P if k == 0 else np.einsum("ij,ijk->ik", bary, Vk[corners])
+            mk = np.einsum("ij,ij->i", C - Pk, normals)
+            energy = float(np.mean(np.clip(mk[valid], -clip_rel * diag, clip_rel * diag) ** 2))
+            if best is None or energy < best[0]:
+                best = (energy, k, mk)
+        _, host_steps, m = best
+        m = np.where(valid, m, 0.0)
     np.clip(m, -clip_rel * diag, clip_rel * diag, out=m)
     erased = float(1.0 - valid.mean())
     transform = transform_from_description(h["transform"], h["sampling"]["base"], int(h["sampling"]["level"]))
@@ -192,5 +210,6 @@ def extract_marks(
         channel_ber = float(np.mean((soft < 0).astype(np.uint8) != channel_bits))
     payload = Payload.from_decoded(h["payload"], bits)
     detected = bool(det.p_value < threshold)
+    registration["host_smoothing_steps"] = int(host_steps)
     return Extraction(True, detected, float(det.p_value), float(det.log10_p), float(det.z), bits.astype(np.int8), payload,
                       crc_ok, registration, erased, time.perf_counter() - t0, "", bits_in, channel_ber, threshold)

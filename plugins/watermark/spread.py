@@ -126,7 +126,7 @@ def adjoint_synthesis(transform, field: np.ndarray) -> np.ndarray:
 ENERGY = "gain"
 
 
-def plan_carriers(transform, channel: Channel, *, min_gain: float = 0.2, bands: list[str] | None = None) -> CarrierPlan:
+def plan_carriers(transform, channel: Channel, *, min_gain: float = 0.05, bands: list[str] | None = None) -> CarrierPlan:
     """Select the carrier bands (gain >= min_gain, or the named *bands*) and their amplitudes."""
     info = band_gains(transform, channel)
     by_name = {b.name: b for b in transform.bands}
@@ -177,11 +177,8 @@ def chip_layout(key, salt: bytes, n_carriers: int, n_channel: int, pilot_fractio
 def synthesize_field(transform, plan: CarrierPlan, layout: ChipLayout, channel_bits: np.ndarray) -> np.ndarray:
     """The unscaled normal field ``(N,)`` carrying *channel_bits* (0 -> +1, 1 -> -1)."""
     antipodal = 1.0 - 2.0 * np.asarray(channel_bits, dtype=np.float64)
-    b = np.where(layout.pilot, 1.0, antipodal[np.maximum(layout.slot, 0)])
-    K = sum(band.size for band in transform.bands)
-    c = np.zeros((K, 1))
-    c[plan.index, 0] = plan.amplitude * layout.signs * b
-    return transform.synthesize(c)[:, 0]
+    ones = np.ones(layout.n_channel)
+    return transform.synthesize(_chip_coefficients(transform, plan, layout, antipodal, ones))[:, 0]
 
 
 READ = "analysis"
@@ -226,32 +223,38 @@ def soft_bits(values: np.ndarray, plan: CarrierPlan, layout: ChipLayout, weights
     return np.bincount(layout.slot[data], weights=y[data], minlength=layout.n_channel)
 
 
-def refine_field(transform, channel: Channel, plan: CarrierPlan, layout: ChipLayout, channel_bits: np.ndarray,
-                 field: np.ndarray, *, iterations: int = 2, margin: float = 0.5) -> np.ndarray:
-    """Informed embedding: boost the chips of the channel bits whose unattacked reading is weak.
+def _chip_coefficients(transform, plan: CarrierPlan, layout: ChipLayout, antipodal: np.ndarray,
+                       boost: np.ndarray) -> np.ndarray:
+    slot = np.maximum(layout.slot, 0)
+    b = np.where(layout.pilot, 1.0, antipodal[slot] * boost[slot])
+    K = sum(band.size for band in transform.bands)
+    c = np.zeros((K, 1))
+    c[plan.index, 0] = plan.amplitude * layout.signs * b
+    return c
 
-    The unattacked round trip is deterministic, so the embedder can read its own mark back and add
-    more of each bit whose soft value falls below ``margin`` × the median, keeping the total energy.
+
+def refine_field(transform, channel: Channel, plan: CarrierPlan, layout: ChipLayout, channel_bits: np.ndarray,
+                 field: np.ndarray, *, iterations: int = 6, margin: float = 0.5) -> np.ndarray:
+    """Informed embedding: strengthen the channel bits whose unattacked reading is weak.
+
+    The unattacked round trip (vertices, then back to the samples) is deterministic, so the
+    embedder reads its own mark back and gives more amplitude to every bit whose soft value falls
+    below ``margin`` × the median (or has the wrong sign), a few rounds. The caller rescales the
+    result to the distortion budget, so the total energy stays what was asked.
     """
     antipodal = 1.0 - 2.0 * np.asarray(channel_bits, dtype=np.float64)
-    base = synthesize_field(transform, plan, layout, channel_bits)
-    scale = 1.0
     boost = np.ones(layout.n_channel)
     out = field
     for _ in range(iterations):
-        soft = soft_bits(chip_values(transform, plan, channel.roundtrip(out)), plan, layout) * antipodal
+        values = chip_values(transform, plan, channel.roundtrip(out))
+        weights = combining_weights(values, plan, band_index(plan))
+        soft = soft_bits(values, plan, layout, weights) * antipodal
         med = np.median(soft)
         if med <= 0:
             break
         weak = soft < margin * med
         if not weak.any():
             break
-        boost[weak] *= np.clip(margin * med / np.maximum(soft[weak], 1e-3 * med), 1.0, 4.0)
-        b = np.where(layout.pilot, 1.0, antipodal[np.maximum(layout.slot, 0)] * boost[np.maximum(layout.slot, 0)])
-        K = sum(band.size for band in transform.bands)
-        c = np.zeros((K, 1))
-        c[plan.index, 0] = plan.amplitude * layout.signs * b
-        new = transform.synthesize(c)[:, 0]
-        scale = np.linalg.norm(base) / max(np.linalg.norm(new), 1e-300)
-        out = new * scale * (np.linalg.norm(field) / max(np.linalg.norm(base), 1e-300))
+        boost[weak] *= 1.6
+        out = transform.synthesize(_chip_coefficients(transform, plan, layout, antipodal, boost))[:, 0]
     return out

@@ -18,6 +18,7 @@ from plugins.watermark.extract import Extraction, extract_marks
 from plugins.watermark.payload import Payload, builtin_logo
 
 EccKind = Literal["auto", "none", "conv", "conv+rep"]
+LOGO_SHARE = 4
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,7 +38,11 @@ class PayloadSpec:
             return Payload.from_bits(self.bits)
         if self.kind == "image":
             return Payload.from_image(self.image, size=self.logo_size or None)
-        side = self.logo_size or max(4, min(128, int(math.isqrt(max(capacity_bits, 16)))))
+        # sized to a quarter of the capacity: ~32 chips per pixel keep the unattacked BER at zero
+        side = self.logo_size or min(128, int(math.isqrt(max(capacity_bits // LOGO_SHARE, 0))))
+        if side < 16:
+            raise ValueError(f"this mesh carries {capacity_bits} bits at this distortion: too few for a logo "
+                             "(16x16 = 256 bits at least); embed a short message or bits instead, or a finer mesh")
         return Payload("image", (builtin_logo((side, side)) > 127).astype(np.uint8).reshape(-1), (side, side))
 
     def describe(self) -> dict:
@@ -113,10 +118,10 @@ def embed_spread(
     payload: PayloadSpec,
     *,
     key: str,
-    target_rms: float = 2e-4,
+    target_rms: float = 3e-4,
     ecc: EccKind = "auto",
     pilot_fraction: float = 0.125,
-    min_gain: float = 0.2,
+    min_gain: float = 0.05,
     min_chips: int = 8,
     force: bool = False,
 ) -> E.Marked:
@@ -139,7 +144,7 @@ def embed_paper(
     payload: PayloadSpec,
     *,
     key: str,
-    target_rms: float = 2e-4,
+    target_rms: float = 3e-4,
 ) -> E.Marked:
     """The paper's rule (eqs. 3.13-3.14): v' = v + g_j F(v) w on the geometry coefficients.
 
@@ -196,7 +201,7 @@ def extract(
 
 
 @stage("watermark.row", "default")
-def row(extraction: Extraction, *, context: StageContext) -> dict:
+def row(extraction: Extraction, *, domain: str = "", context: StageContext) -> dict:
     """One flat result row of an extraction (BER, detection, registration) for reports."""
     s = extraction.summary()
     out = {k: s[k] for k in ("decoded", "detected", "p_value", "log10_p", "z", "crc_ok", "erased_fraction")}
@@ -211,4 +216,6 @@ def row(extraction: Extraction, *, context: StageContext) -> dict:
         if extraction.channel_ber is not None:
             out["channel_ber"] = extraction.channel_ber
     out["key"] = context.key
+    if domain:
+        out["domain"] = domain
     return {k: v for k, v in out.items() if v is not None}

@@ -175,3 +175,14 @@ nodes:
     assert result.ok and result.stats["d"].ok == count
     # all items together would be 800 MB; a handful in flight is a few MB
     assert peak < 20 * 2**20, f"peak {peak / 2**20:.1f} MiB"
+
+
+def test_tag_template_names_swept_values(toys):
+    graph, result = run(toys, """
+nodes:
+  src: {stage: toy.numbers, params: {count: 1}}
+  m: {stage: toy.mode, inputs: {x: src}, sweep: {how: [up, down]}, tag: "attack={how}"}
+  out: {stage: toy.collect, inputs: {value: m}}
+""")
+    assert [graph.nodes[n].segments for n in graph.order if n.startswith("m[")] == [("attack=up",), ("attack=down",)]
+    assert set(sink_seen()) == {"n0/attack=up", "n0/attack=down"}
