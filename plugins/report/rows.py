@@ -143,14 +143,14 @@ def normalize_row(row) -> dict:
 
     From ``parse_lineage(row["key"])``: ``model`` and ``attack`` when absent; the other named parts
     when absent (numbers parsed); ``strength`` when absent and exactly one part besides model, attack
-    and ``step<i>`` parts is present (``bunny/attack=noise/intensity=0.003`` gives ``strength=0.003``).
+    and ``step<i>`` parts is present (``bunny/attack=noise/intensity=0.003`` gives ``strength=0.003``). (``domain`` is never a strength)
     ``attack`` defaults to ``"none"``. Values already in the row always win.
     """
     out = validate_row(row)
     key = out.get("key")
     if isinstance(key, str) and key:
         parts = parse_lineage(key)
-        extra = [n for n in parts if n not in ("model", "attack") and not n.startswith("step")]
+        extra = [n for n in parts if n not in ("model", "attack", "domain") and not n.startswith("step")]
         for name, value in parts.items():
             if name not in out:
                 out[name] = value if name in ("model", "attack") or name.startswith("step") else _number_or_text(value)
