@@ -1,0 +1,31 @@
+"""Attacks on triangle meshes: plain functions ``(V, F, ..., seed) -> (V', F')``, deterministic under a seed.
+
+Modules: :mod:`.geometric` (translate, rotate, scale, random similarity), :mod:`.noise` (uniform noise,
+Laplacian smoothing, quantization), :mod:`.connectivity` (re-ordering, simplification, subdivision,
+cropping), :mod:`.codec` (Draco round trip), :mod:`.presets` (the paper's eight attacks).
+"""
+
+from plugins.attack.codec import draco
+from plugins.attack.connectivity import crop, reorder, simplify, subdivide
+from plugins.attack.geometric import random_similarity, rotate, rotation_matrix, scale, translate
+from plugins.attack.noise import laplacian_smooth, quantize, uniform_noise
+from plugins.attack.presets import PAPER_ATTACK_VARIANTS, PAPER_ATTACKS, apply_preset
+
+__all__ = [
+    "translate",
+    "rotate",
+    "rotation_matrix",
+    "scale",
+    "random_similarity",
+    "reorder",
+    "uniform_noise",
+    "laplacian_smooth",
+    "quantize",
+    "simplify",
+    "subdivide",
+    "crop",
+    "draco",
+    "PAPER_ATTACKS",
+    "PAPER_ATTACK_VARIANTS",
+    "apply_preset",
+]

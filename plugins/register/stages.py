@@ -1,0 +1,54 @@
+"""Stages of the ``register`` family (thin wrappers over :mod:`plugins.register.icp`)."""
+
+from __future__ import annotations
+
+from flow import StageContext, stage
+from plugins.mesh import Mesh
+from plugins.register.icp import align, apply_transform
+
+
+@stage("register.align", "icp")
+def align_stage(
+    suspect: Mesh,
+    reference: Mesh,
+    *,
+    allow_affine: bool = True,
+    allow_mirror: bool = False,
+    trim: float = 0.1,
+    converged_residual: float = 2e-3,
+    context: StageContext | None = None,
+) -> Mesh:
+    """Bring the suspect mesh into the reference's frame (multi-start PCA/whitening + trimmed ICP).
+
+    Returns the suspect with transformed vertices (faces unchanged) and
+    ``meta["registration"] = {kind, residual_rel, reverse_residual_rel, converged, matrix, seconds, start,
+    iterations}``; warns (through the context) when the alignment did not converge.
+    """
+    result = align(
+        suspect.V,
+        suspect.F,
+        reference.V,
+        reference.F,
+        allow_affine=allow_affine,
+        allow_mirror=allow_mirror,
+        trim=trim,
+        converged_residual=converged_residual,
+    )
+    info = {
+        "kind": result.kind,
+        "residual_rel": float(result.residual_rel),
+        "reverse_residual_rel": float(result.reverse_residual_rel),
+        "converged": bool(result.converged),
+        "matrix": result.matrix.tolist(),
+        "seconds": float(result.seconds),
+        "start": result.start,
+        "iterations": int(result.iterations),
+    }
+    if not result.converged and context is not None:
+        context.warn(
+            f"registration of {suspect.name!r} did not converge (residual_rel {result.residual_rel:.2e}, "
+            f"reverse {result.reverse_residual_rel:.2e}, threshold {converged_residual:.1e})"
+        )
+    return suspect.replace(
+        V=apply_transform(suspect.V, result.matrix), F=suspect.F.copy(), meta={"registration": info}
+    )
