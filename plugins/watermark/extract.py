@@ -19,7 +19,7 @@ from plugins.watermark.embed import WatermarkRecord, transform_from_description
 from plugins.watermark.payload import Payload
 from plugins.watermark.record import WrongKeyError
 
-__all__ = ["Extraction", "extract_marks", "check_key", "RegistrationRefused"]
+__all__ = ["Extraction", "Reading", "extract_marks", "read_suspect", "decode_reading", "check_key", "RegistrationRefused"]
 
 
 class RegistrationRefused(ValueError):
@@ -105,6 +105,78 @@ def _refused(record: WatermarkRecord, registration: dict, reason: str, t0: float
                       time.perf_counter() - t0, reason, bits_in, None, threshold)
 
 
+@dataclasses.dataclass(eq=False)
+class Reading:
+    """What a suspect shows at the reference samples, before any key is used.
+
+    ``field`` is the normal displacement per sample against the best-matching host (0 at
+    erasures); ``points`` the closest suspect points (for the ``paper`` embedder).
+    """
+
+    field: np.ndarray
+    valid: np.ndarray
+    points: np.ndarray
+    host_steps: int
+    erased_fraction: float
+
+
+def read_suspect(V: np.ndarray, F: np.ndarray, record: WatermarkRecord, *, erasure_rel: float = 5e-3,
+                 clip_rel: float = 5e-3, host_search: bool = True) -> Reading:
+    """Closest-point reading of a registered suspect at the record's samples (key-independent)."""
+    h, a = record.header, record.arrays
+    diag = float(h["bbox_diagonal"])
+    P = record.sample_points()
+    normals = np.asarray(a["normals"])
+    m, valid, C = measure_normal_displacement(P, normals, V, F, max_distance=erasure_rel * diag)
+    host_steps = 0
+    if host_search and valid.any():
+        Vr, Fr = np.asarray(a["V"]), np.asarray(a["F"])
+        corners, bary = Fr[np.asarray(a["sample_face"])], np.asarray(a["sample_bary"])
+        best = None
+        for k, Vk in smoothed_hosts(Vr, Fr):
+            Pk = P if k == 0 else np.einsum("ij,ijk->ik", bary, Vk[corners])
+            mk = np.einsum("ij,ij->i", C - Pk, normals)
+            energy = float(np.mean(np.clip(mk[valid], -clip_rel * diag, clip_rel * diag) ** 2))
+            if best is None or energy < best[0]:
+                best = (energy, k, mk)
+        _, host_steps, m = best
+        m = np.where(valid, m, 0.0)
+    np.clip(m, -clip_rel * diag, clip_rel * diag, out=m)
+    return Reading(m, valid, C, int(host_steps), float(1.0 - valid.mean()))
+
+
+def decode_reading(reading: Reading, record: WatermarkRecord, key, *, bits_in=None, transform=None):
+    """The keyed part of extraction: correlate, detect, decode. Returns ``(detection, bits, crc_ok, soft)``."""
+    h, a = record.header, record.arrays
+    if transform is None:
+        transform = transform_from_description(h["transform"], h["sampling"]["base"], int(h["sampling"]["level"]))
+    code = ecc.code_from_description(h["code"])
+    carriers = np.asarray(a["carriers"])
+    if h["embedder"] == "spread":
+        plan = spread.CarrierPlan(carriers, np.asarray(a["amplitude"]), np.asarray(a["weight"]), h["bands"])
+        layout = spread.chip_layout(key, record.salt, plan.size, int(h["n_channel"]), float(h["pilot_fraction"]))
+        values = spread.chip_values(transform, plan, reading.field)
+        weights = spread.combining_weights(values, plan, spread.band_index(plan))
+        pilot = layout.pilot
+        det = correlation_statistic(layout.signs[pilot], values[pilot], weights[pilot])
+        soft = spread.soft_bits(values, plan, layout, weights)
+    elif h["embedder"] == "paper":
+        P = record.sample_points()
+        ref = transform.analyze(P)
+        sus = transform.analyze(np.where(reading.valid[:, None], reading.points, P))
+        direction = ref[carriers] / np.maximum(np.linalg.norm(ref[carriers], axis=1, keepdims=True), 1e-300)
+        proj = np.einsum("ij,ij->i", sus[carriers] - ref[carriers], direction)
+        slot = np.asarray(a["slot"])
+        soft = np.bincount(slot, weights=proj * np.asarray(a["weight"]), minlength=code.n_coded)
+        expected = bits_in if bits_in is not None else (soft < 0).astype(np.uint8)
+        signs = 1.0 - 2.0 * np.asarray(expected)[slot].astype(np.float64)
+        det = correlation_statistic(signs, proj, np.asarray(a["weight"]))
+    else:
+        raise ValueError(f"record names an unknown embedder {h['embedder']!r}")
+    bits, crc_ok = code.decode(soft)
+    return det, bits, crc_ok, soft, code
+
+
 def extract_marks(
     V: np.ndarray,
     F: np.ndarray,
@@ -143,7 +215,8 @@ def extract_marks(
     host_search : bool
         Also read the mark against smoothed copies of the reference and keep the one that
         explains the suspect best (least residual energy): smoothing attacks move the surface
-        far more than the mark, and a matching host removes that interference.
+        far more than the mark, and a matching host removes that interference. The choice looks
+        only at energies, never at the keyed signs, so the p-value stays calibrated.
 
     Raises
     ------
@@ -159,57 +232,13 @@ def extract_marks(
         return _refused(record, registration, f"registration did not converge (residual "
                         f"{registration.get('residual_rel', float('nan')):.3g} of the diagonal); refusing to decode",
                         t0, bits_in, threshold)
-    h, a = record.header, record.arrays
-    diag = float(h["bbox_diagonal"])
-    P = record.sample_points()
-    normals = np.asarray(a["normals"])
-    m, valid, C = measure_normal_displacement(P, normals, V, F, max_distance=erasure_rel * diag)
-    host_steps = 0
-    if host_search and valid.any():
-        Vr, Fr = np.asarray(a["V"]), np.asarray(a["F"])
-        corners, bary = Fr[np.asarray(a["sample_face"])], np.asarray(a["sample_bary"])
-        best = None
-        for k, Vk in smoothed_hosts(Vr, Fr):
-            Pk = P if k == 0 else np.einsum("ij,ijk->ik", bary, Vk[corners])
-            mk = np.einsum("ij,ij->i", C - Pk, normals)
-            energy = float(np.mean(np.clip(mk[valid], -clip_rel * diag, clip_rel * diag) ** 2))
-            if best is None or energy < best[0]:
-                best = (energy, k, mk)
-        _, host_steps, m = best
-        m = np.where(valid, m, 0.0)
-    np.clip(m, -clip_rel * diag, clip_rel * diag, out=m)
-    erased = float(1.0 - valid.mean())
-    transform = transform_from_description(h["transform"], h["sampling"]["base"], int(h["sampling"]["level"]))
-    code = ecc.code_from_description(h["code"])
-    salt = record.salt
-    carriers = np.asarray(a["carriers"])
-    if h["embedder"] == "spread":
-        plan = spread.CarrierPlan(carriers, np.asarray(a["amplitude"]), np.asarray(a["weight"]), h["bands"])
-        layout = spread.chip_layout(key, salt, plan.size, int(h["n_channel"]), float(h["pilot_fraction"]))
-        values = spread.chip_values(transform, plan, m)
-        weights = spread.combining_weights(values, plan, spread.band_index(plan))
-        pilot = layout.pilot
-        det = correlation_statistic(layout.signs[pilot], values[pilot], weights[pilot])
-        soft = spread.soft_bits(values, plan, layout, weights)
-    elif h["embedder"] == "paper":
-        ref = transform.analyze(P)
-        sus = transform.analyze(np.where(valid[:, None], C, P))
-        direction = ref[carriers] / np.maximum(np.linalg.norm(ref[carriers], axis=1, keepdims=True), 1e-300)
-        proj = np.einsum("ij,ij->i", sus[carriers] - ref[carriers], direction)
-        slot = np.asarray(a["slot"])
-        soft = np.bincount(slot, weights=proj * np.asarray(a["weight"]), minlength=code.n_coded)
-        expected = bits_in if bits_in is not None else (soft < 0).astype(np.uint8)
-        signs = 1.0 - 2.0 * expected[slot].astype(np.float64)
-        det = correlation_statistic(signs, proj, np.asarray(a["weight"]))
-    else:
-        raise ValueError(f"record names an unknown embedder {h['embedder']!r}")
-    bits, crc_ok = code.decode(soft)
+    reading = read_suspect(V, F, record, erasure_rel=erasure_rel, clip_rel=clip_rel, host_search=host_search)
+    det, bits, crc_ok, soft, code = decode_reading(reading, record, key, bits_in=bits_in)
     channel_ber = None
     if bits_in is not None:
-        channel_bits = code.encode(bits_in)
-        channel_ber = float(np.mean((soft < 0).astype(np.uint8) != channel_bits))
-    payload = Payload.from_decoded(h["payload"], bits)
-    detected = bool(det.p_value < threshold)
-    registration["host_smoothing_steps"] = int(host_steps)
-    return Extraction(True, detected, float(det.p_value), float(det.log10_p), float(det.z), bits.astype(np.int8), payload,
-                      crc_ok, registration, erased, time.perf_counter() - t0, "", bits_in, channel_ber, threshold)
+        channel_ber = float(np.mean((soft < 0).astype(np.uint8) != code.encode(bits_in)))
+    payload = Payload.from_decoded(record.header["payload"], bits)
+    registration["host_smoothing_steps"] = reading.host_steps
+    return Extraction(True, bool(det.p_value < threshold), float(det.p_value), float(det.log10_p), float(det.z),
+                      bits.astype(np.int8), payload, crc_ok, registration, reading.erased_fraction,
+                      time.perf_counter() - t0, "", bits_in, channel_ber, threshold)

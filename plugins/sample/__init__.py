@@ -1,0 +1,26 @@
+"""Regular sampling of a spherically parameterized mesh on a subdivided sphere, and the way back."""
+
+from plugins.sample.locate import locate_on_sphere, radial_barycentrics
+from plugins.sample.sampling import (
+    DEFAULT_MAX_LEVEL,
+    SampledSignal,
+    SphericalSampling,
+    choose_level,
+    resample_mesh,
+    sample_surface,
+    signal_to_vertices,
+    vertex_normals,
+)
+
+__all__ = [
+    "DEFAULT_MAX_LEVEL",
+    "SampledSignal",
+    "SphericalSampling",
+    "choose_level",
+    "locate_on_sphere",
+    "radial_barycentrics",
+    "resample_mesh",
+    "sample_surface",
+    "signal_to_vertices",
+    "vertex_normals",
+]

@@ -1,0 +1,35 @@
+"""Stages: regular sampling of a parameterized mesh on a subdivided sphere, and resampling back."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from flow import stage
+from plugins.mesh import Mesh
+from plugins.sample.sampling import SampledSignal, SphericalSampling, resample_mesh, sample_surface
+
+
+@stage("sample.sphere", "regular")
+def sample(
+    sphere,
+    *,
+    level: int | None = None,
+    base: Literal["icosahedron", "octahedron", "tetrahedron"] = "icosahedron",
+) -> SphericalSampling:
+    """Sample a spherically parameterized mesh at the vertices of a subdivided sphere.
+
+    ``sphere`` is the parameterizer's ``SphericalMesh`` (read duck-typed: ``sphere.mesh.V``,
+    ``sphere.mesh.F``, ``sphere.S``). ``level`` defaults to the smallest subdivision with at
+    least as many samples as the mesh has vertices (capped at 8).
+    """
+    mesh = sphere.mesh
+    return sample_surface(mesh.V, mesh.F, sphere.S, level=level, base=base, name=getattr(mesh, "name", "mesh"))
+
+
+@stage("sample.resample-mesh", "default")
+def resample(signal: SampledSignal) -> Mesh:
+    """Move the original mesh's vertices by the sampled signal's displacement (same connectivity)."""
+    sampling = signal.sampling
+    V = resample_mesh(sampling.V, sampling, signal.values)
+    meta = {"resampled": {"base": sampling.base, "level": sampling.level, **dict(signal.meta)}}
+    return Mesh(V, sampling.F.copy(), name=sampling.name, meta=meta)

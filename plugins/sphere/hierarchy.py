@@ -1,0 +1,390 @@
+"""Recursively subdivided spheres: the regular sampling hierarchy of the spherical wavelets.
+
+A :class:`SphereHierarchy` starts from a platonic base (icosahedron, octahedron or
+tetrahedron) inscribed in the unit sphere and splits every triangle 1-to-4 ``level`` times;
+each new vertex is the midpoint of its parent edge projected back onto the sphere
+(Schröder & Sweldens 1995, "Spherical wavelets", section 2; the paper's section 4.1.1).
+
+Vertices are numbered coarse to fine: the base vertices first, then the vertices new at
+level 1, then those new at level 2, ... so that the vertex set of level ``j`` is the prefix
+``vertices[:counts[j]]`` and the vertices new at level ``j + 1`` are
+``counts[j]:counts[j + 1]``. Within one level the new vertices follow their parent edges
+``(v1, v2)`` (``v1 < v2``) in lexicographic order, which makes the numbering depend only on
+the base and the level.
+
+For every vertex ``m`` new at level ``j + 1`` the hierarchy keeps its Butterfly stencil on
+level ``j`` (columns :data:`STENCIL_COLUMNS`): the parent edge ends ``v1, v2``; ``f1`` (the
+third corner of the level-``j`` triangle holding the directed edge ``v1 -> v2``) and ``f2``
+(the one holding ``v2 -> v1``); and the four wing vertices, the far corners of the triangles
+across the edges ``(v1, f1)``, ``(v1, f2)``, ``(v2, f1)``, ``(v2, f2)`` (``e1 .. e4`` in
+that order) -- the 8-point stencil of Dyn, Levin & Gregory's Butterfly scheme as used by
+Schröder & Sweldens. On the coarse tetrahedron and octahedron some of these sites coincide;
+the weights are then simply added.
+
+Hierarchies depend only on ``(base, level)`` and are cached; their arrays are read-only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import numpy as np
+
+__all__ = [
+    "BASES",
+    "MAX_LEVEL",
+    "STENCIL_COLUMNS",
+    "SphereHierarchy",
+    "subdivided_sphere",
+    "sample_count",
+    "base_polyhedron",
+    "spherical_triangle_areas",
+    "vertex_dual_areas",
+    "locate_in_hierarchy",
+]
+
+BASES = ("icosahedron", "octahedron", "tetrahedron")
+MAX_LEVEL = 9
+STENCIL_COLUMNS = ("v1", "v2", "f1", "f2", "e1", "e2", "e3", "e4")
+_BASE_FACES = {"icosahedron": 20, "octahedron": 8, "tetrahedron": 4}
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SphereHierarchy:
+    """A subdivided sphere with the faces of every level and the Butterfly stencils.
+
+    Attributes
+    ----------
+    base : str
+        ``"icosahedron"``, ``"octahedron"`` or ``"tetrahedron"``.
+    level : int
+        Number of 1-to-4 subdivisions of the base.
+    vertices : (N, 3) float64
+        Unit vectors, coarse to fine (``N = counts[level]``).
+    counts : tuple of int
+        ``counts[j]`` = number of vertices of level ``j`` (``level + 1`` entries).
+    faces : tuple of (m_j, 3) int64
+        Outward-oriented triangles of each level ``j = 0 .. level`` (indices < ``counts[j]``).
+    stencils : tuple of (counts[j+1] - counts[j], 8) int64
+        ``stencils[j][i]`` = level-``j`` vertices ``v1, v2, f1, f2, e1, e2, e3, e4`` of the
+        Butterfly stencil of vertex ``counts[j] + i`` (``j = 0 .. level - 1``).
+    """
+
+    base: str
+    level: int
+    vertices: np.ndarray
+    counts: tuple
+    faces: tuple
+    stencils: tuple
+
+    @property
+    def key(self) -> tuple[str, int]:
+        """``(base, level)``: what the hierarchy depends on (its cache key)."""
+        return (self.base, self.level)
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.counts[-1])
+
+    def stencil(self, j: int) -> dict[str, np.ndarray]:
+        """The Butterfly stencil of the vertices new at level ``j + 1`` as named columns."""
+        if not 0 <= j < self.level:
+            raise ValueError(f"stencil level must be in 0..{self.level - 1}, got {j}")
+        return {name: self.stencils[j][:, i] for i, name in enumerate(STENCIL_COLUMNS)}
+
+    def parents(self, j: int) -> np.ndarray:
+        """``(counts[j+1] - counts[j], 2)`` parent edge ends of the vertices new at level ``j+1``."""
+        if not 0 <= j < self.level:
+            raise ValueError(f"parent level must be in 0..{self.level - 1}, got {j}")
+        return self.stencils[j][:, :2]
+
+    def dual_areas(self, j: int | None = None) -> np.ndarray:
+        """Barycentric dual areas (a third of the adjacent spherical triangle areas) at level ``j``.
+
+        They sum to ``4 pi``; default: the finest level.
+        """
+        j = self.level if j is None else int(j)
+        if not 0 <= j <= self.level:
+            raise ValueError(f"level must be in 0..{self.level}, got {j}")
+        return _dual_areas_cached(self.base, self.level, j)
+
+    def __repr__(self) -> str:
+        return f"SphereHierarchy({self.base!r}, level={self.level}, N={self.n_vertices})"
+
+
+def sample_count(base: str, level: int) -> int:
+    """Number of vertices of the ``level``-times subdivided ``base``: ``F0 * 4**level / 2 + 2``."""
+    _check_base(base)
+    return int(_BASE_FACES[base] * 4 ** int(level) // 2 + 2)
+
+
+def _check_base(base) -> None:
+    if base not in BASES:
+        raise ValueError(f"base must be one of {BASES}, got {base!r}")
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+def _normalize(X: np.ndarray) -> np.ndarray:
+    return X / np.linalg.norm(X, axis=1, keepdims=True)
+
+
+def _orient_outward(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    det = np.einsum("ij,ij->i", V[F[:, 0]], np.cross(V[F[:, 1]], V[F[:, 2]]))
+    F = F.copy()
+    flip = det < 0
+    F[flip] = F[flip][:, [0, 2, 1]]
+    return F
+
+
+def base_polyhedron(base: str) -> tuple[np.ndarray, np.ndarray]:
+    """Unit-sphere vertices and outward faces of a platonic base.
+
+    Returns
+    -------
+    V : (n0, 3) float64
+    F : (m0, 3) int64
+    """
+    _check_base(base)
+    if base == "tetrahedron":
+        V = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], dtype=float) / np.sqrt(3)
+        F = np.array([[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]], dtype=np.int64)
+    elif base == "octahedron":
+        V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=float)
+        F = np.array(
+            [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]],
+            dtype=np.int64,
+        )
+    else:
+        p = (1.0 + np.sqrt(5.0)) / 2.0
+        V = np.array(
+            [[-1, p, 0], [1, p, 0], [-1, -p, 0], [1, -p, 0],
+             [0, -1, p], [0, 1, p], [0, -1, -p], [0, 1, -p],
+             [p, 0, -1], [p, 0, 1], [-p, 0, -1], [-p, 0, 1]],
+            dtype=float,
+        )
+        V = _normalize(V)
+        F = np.array(
+            [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11],
+             [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
+             [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
+             [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]],
+            dtype=np.int64,
+        )
+    return V, _orient_outward(V, F)
+
+
+def _half_edge_opposite(F: np.ndarray, n: int):
+    """Sorted directed-edge keys ``a * n + b`` and the third corner of each such triangle."""
+    a, b, c = F[:, 0], F[:, 1], F[:, 2]
+    keys = np.concatenate([a * n + b, b * n + c, c * n + a])
+    opp = np.concatenate([c, a, b])
+    order = np.argsort(keys, kind="stable")
+    keys, opp = keys[order], opp[order]
+    if keys.size > 1 and np.any(keys[1:] == keys[:-1]):
+        raise ValueError("subdivision needs a consistently oriented manifold mesh (a directed edge repeats)")
+    return keys, opp
+
+
+def _lookup(keys: np.ndarray, opp: np.ndarray, x: np.ndarray, y: np.ndarray, n: int) -> np.ndarray:
+    q = x * n + y
+    pos = np.searchsorted(keys, q)
+    pos = np.minimum(pos, keys.size - 1)
+    if not np.array_equal(keys[pos], q):
+        raise ValueError("subdivision needs a closed mesh (a directed edge has no twin)")
+    return opp[pos]
+
+
+def _subdivide(V: np.ndarray, F: np.ndarray):
+    """One 1-to-4 split: new vertices, new faces and the Butterfly stencils of the new vertices."""
+    n, m = V.shape[0], F.shape[0]
+    a, b, c = F[:, 0], F[:, 1], F[:, 2]
+    lo = np.minimum(np.concatenate([a, b, c]), np.concatenate([b, c, a]))
+    hi = np.maximum(np.concatenate([a, b, c]), np.concatenate([b, c, a]))
+    edge_keys, inverse = np.unique(lo * n + hi, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    v1, v2 = edge_keys // n, edge_keys % n
+    new_ids = n + np.arange(edge_keys.size, dtype=np.int64)
+    midpoints = _normalize(V[v1] + V[v2])
+    m_ab, m_bc, m_ca = new_ids[inverse[:m]], new_ids[inverse[m:2 * m]], new_ids[inverse[2 * m:]]
+    F_new = np.concatenate(
+        [
+            np.stack([a, m_ab, m_ca], axis=1),
+            np.stack([b, m_bc, m_ab], axis=1),
+            np.stack([c, m_ca, m_bc], axis=1),
+            np.stack([m_ab, m_bc, m_ca], axis=1),
+        ]
+    )
+    keys, opp = _half_edge_opposite(F, n)
+    f1 = _lookup(keys, opp, v1, v2, n)
+    f2 = _lookup(keys, opp, v2, v1, n)
+    e1 = _lookup(keys, opp, v1, f1, n)
+    e2 = _lookup(keys, opp, f2, v1, n)
+    e3 = _lookup(keys, opp, f1, v2, n)
+    e4 = _lookup(keys, opp, v2, f2, n)
+    stencil = np.stack([v1, v2, f1, f2, e1, e2, e3, e4], axis=1).astype(np.int64)
+    return np.concatenate([V, midpoints]), F_new.astype(np.int64), stencil
+
+
+@functools.lru_cache(maxsize=64)
+def _build(base: str, level: int) -> SphereHierarchy:
+    if level == 0:
+        V, F = base_polyhedron(base)
+        return SphereHierarchy(base, 0, _readonly(V), (V.shape[0],), (_readonly(F),), ())
+    coarse = _build(base, level - 1)
+    V, F, stencil = _subdivide(coarse.vertices, coarse.faces[-1])
+    return SphereHierarchy(
+        base,
+        level,
+        _readonly(V),
+        coarse.counts + (V.shape[0],),
+        coarse.faces + (_readonly(F),),
+        coarse.stencils + (_readonly(stencil),),
+    )
+
+
+def subdivided_sphere(base: str = "icosahedron", level: int = 5) -> SphereHierarchy:
+    """The ``level``-times 1-to-4 subdivided ``base`` on the unit sphere (cached).
+
+    Parameters
+    ----------
+    base : {"icosahedron", "octahedron", "tetrahedron"}
+    level : int
+        ``0 .. MAX_LEVEL``; the icosahedron has 12, 42, 162, 642, 2562, 10242, 40962, 163842,
+        655362 ... vertices.
+
+    Returns
+    -------
+    SphereHierarchy
+
+    Raises
+    ------
+    ValueError
+        For an unknown base or a level outside ``0 .. MAX_LEVEL``.
+    """
+    _check_base(base)
+    if isinstance(level, bool) or not isinstance(level, (int, np.integer)):
+        raise ValueError(f"level must be an int in 0..{MAX_LEVEL}, got {level!r}")
+    if not 0 <= int(level) <= MAX_LEVEL:
+        raise ValueError(f"level must be in 0..{MAX_LEVEL}, got {level}")
+    return _build(base, int(level))
+
+
+def spherical_triangle_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Areas of the spherical triangles spanned by unit vectors (Van Oosterom & Strackee 1983).
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+        Unit vectors.
+    F : (m, 3) int64
+
+    Returns
+    -------
+    (m,) float64
+        Solid angles (a closed, non-overlapping spherical mesh sums to ``4 pi``).
+    """
+    A, B, C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    numerator = np.abs(np.einsum("ij,ij->i", A, np.cross(B, C)))
+    denominator = 1.0 + np.einsum("ij,ij->i", A, B) + np.einsum("ij,ij->i", B, C) + np.einsum("ij,ij->i", C, A)
+    return 2.0 * np.arctan2(numerator, denominator)
+
+
+def vertex_dual_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """A third of the spherical areas of the triangles around each vertex, ``(n,)``."""
+    third = spherical_triangle_areas(V, F) / 3.0
+    return np.bincount(F.reshape(-1), weights=np.repeat(third, 3), minlength=V.shape[0])
+
+
+@functools.lru_cache(maxsize=64)
+def _dual_areas_cached(base: str, level: int, j: int) -> np.ndarray:
+    h = _build(base, level)
+    return _readonly(vertex_dual_areas(h.vertices[: h.counts[j]], h.faces[j]))
+
+
+def _radial_weights(Q: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Radial barycentrics of directions ``Q (..., 3)`` in triangles ``tri (..., 3, 3)``."""
+    a, b, c = tri[..., 0, :], tri[..., 1, :], tri[..., 2, :]
+    w = np.stack(
+        [np.einsum("...j,...j->...", Q, np.cross(b, c)),
+         np.einsum("...j,...j->...", Q, np.cross(c, a)),
+         np.einsum("...j,...j->...", Q, np.cross(a, b))],
+        axis=-1,
+    )
+    total = w.sum(axis=-1, keepdims=True)
+    # behind the triangle (or degenerate): make every weight very negative
+    return np.where(total > 0, w / np.where(total > 0, total, 1.0), -np.inf)
+
+
+def locate_in_hierarchy(
+    hierarchy: SphereHierarchy, Q: np.ndarray, level: int | None = None, *, tolerance: float = 1e-9
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Triangle of ``hierarchy.faces[level]`` whose cone holds each direction, by descent.
+
+    The four children of face ``t`` of level ``j`` (``m_j`` faces) are faces ``t, m_j + t,
+    2 m_j + t, 3 m_j + t`` of level ``j + 1`` and tile its spherical triangle exactly (new
+    vertices sit on the geodesic edge midpoints), so each query tests the base faces once
+    and then, per level, the three inner edges of the centre child (3 dot products).
+
+    Parameters
+    ----------
+    hierarchy : SphereHierarchy
+    Q : (N, 3) float64
+        Unit directions.
+    level : int, optional
+        Target level (default: the finest).
+    tolerance : float
+        A final barycentric below ``-tolerance`` counts the query as unlocated.
+
+    Returns
+    -------
+    face : (N,) int64
+    bary : (N, 3) float64
+        Radial barycentrics (clamped to ``>= 0`` and renormalized for unlocated queries).
+    unlocated : int
+    """
+    level = hierarchy.level if level is None else int(level)
+    if not 0 <= level <= hierarchy.level:
+        raise ValueError(f"level must be in 0..{hierarchy.level}, got {level}")
+    Q = np.asarray(Q, dtype=np.float64)
+    if Q.ndim != 2 or Q.shape[1] != 3:
+        raise ValueError(f"Q must be (N, 3), got {Q.shape}")
+    V = hierarchy.vertices
+    base_tri = V[hierarchy.faces[0]]
+    a, b, c = base_tri[:, 0], base_tri[:, 1], base_tri[:, 2]
+    normals = np.stack([np.cross(b, c), np.cross(c, a), np.cross(a, b)], axis=1)  # (m0, 3, 3)
+    w0, w1, w2 = (Q @ normals[:, i, :].T for i in range(3))  # (N, m0) each
+    total = w0 + w1 + w2
+    smallest = np.minimum(np.minimum(w0, w1), w2)
+    score = np.where(total > 0, smallest / np.where(total > 0, total, 1.0), -np.inf)
+    face = np.argmax(score, axis=1).astype(np.int64)
+    # children of (a, b, c): 0 = (a, mab, mca), 1 = (b, mbc, mab), 2 = (c, mca, mbc),
+    # 3 = (mab, mbc, mca). The centre's weight opposite mab / mbc / mca is negative when q is
+    # beyond the centre's edge towards corner c / a / b.
+    beyond = np.array([2, 0, 1])
+    for j in range(level):
+        m = hierarchy.faces[j].shape[0]
+        centre = V[hierarchy.faces[j + 1][3 * m + face]]
+        mab, mbc, mca = centre[:, 0], centre[:, 1], centre[:, 2]
+        s0 = np.einsum("ij,ij->i", Q, np.cross(mbc, mca))
+        s1 = np.einsum("ij,ij->i", Q, np.cross(mca, mab))
+        s2 = np.einsum("ij,ij->i", Q, np.cross(mab, mbc))
+        worst = np.where(s1 < s0, 1, 0)
+        worst_value = np.minimum(s0, s1)
+        worst = np.where(s2 < worst_value, 2, worst)
+        worst_value = np.minimum(worst_value, s2)
+        child = np.where(worst_value < 0, beyond[worst], 3)
+        face = face + m * child
+    tri = V[hierarchy.faces[level][face]]
+    bary = _radial_weights(Q, tri)
+    bad = ~(bary.min(axis=1) >= -tolerance)
+    unlocated = int(bad.sum())
+    if unlocated:
+        b = np.clip(np.nan_to_num(bary[bad], nan=0.0, neginf=0.0), 0.0, None)
+        sums = b.sum(axis=1, keepdims=True)
+        bary[bad] = np.where(sums > 0, b / np.where(sums > 0, sums, 1.0), 1.0 / 3.0)
+    return face, bary, unlocated
