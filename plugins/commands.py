@@ -127,8 +127,70 @@ def cmd_inspect(args, plugins) -> int:
     return 0 if report["ok"] else 1
 
 
+def cmd_compress(args, plugins) -> int:
+    from plugins.compress.mmz import compress_file
+
+    if Path(args.output).resolve() == Path(args.input).resolve():
+        raise ValueError(f"refusing to overwrite the input {args.input!r}")
+    report = compress_file(args.input, args.output, force=args.force, face_ratio=args.face_ratio, bits=args.bits,
+                           residual_bits=args.residual_bits)
+    if args.json:
+        print(json.dumps(report, default=str))
+    else:
+        print(f"{args.input} -> {args.output}: {report.get('bytes')} bytes, "
+              f"ratio {report.get('ratio_vs_input_file', float('nan')):.2f} against the input file")
+    return 0
+
+
+def cmd_decompress(args, plugins) -> int:
+    from plugins.compress.mmz import decompress_file
+
+    report = decompress_file(args.input, args.output, force=args.force)
+    if args.json:
+        print(json.dumps(report, default=str))
+    else:
+        print(f"{args.input} -> {args.output}: {report.get('n_vertices')} vertices, {report.get('n_faces')} faces")
+    return 0
+
+
+def cmd_train_compressor(args, plugins) -> int:
+    try:
+        from plugins.compress.train import main
+    except ImportError as exc:  # pragma: no cover - depends on the extra
+        raise ValueError(f"training needs the 'train' extra: pip install 'meshmark[train]' ({exc})") from exc
+    argv = ["--out", args.out, "--seed", str(args.seed), "--epochs", str(args.epochs), "--hidden", *map(str, args.hidden)]
+    if args.corpus:
+        argv += ["--corpus", *args.corpus]
+    return main(argv)
+
+
 @hookimpl
 def meshmark_cli_commands(subparsers):
+    p = subparsers.add_parser("compress", help="compress a mesh (edge collapse + MLFF network) into a .mmz file")
+    p.add_argument("input")
+    p.add_argument("-o", "--output", required=True)
+    p.add_argument("--face-ratio", type=float, default=0.3, help="the paper's max face ratio (kept fraction of faces)")
+    p.add_argument("--bits", type=int, default=12, help="bits per hidden code")
+    p.add_argument("--residual-bits", type=int, default=12, help="bits of the residual correction (0: none)")
+    p.add_argument("--force", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(handler=cmd_compress)
+
+    p = subparsers.add_parser("decompress", help="decode a .mmz file into a mesh file")
+    p.add_argument("input")
+    p.add_argument("-o", "--output", required=True)
+    p.add_argument("--force", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(handler=cmd_decompress)
+
+    p = subparsers.add_parser("train-compressor", help="train the MLFF compressor with torch and export it to ONNX")
+    p.add_argument("--out", default=str(Path(__file__).resolve().parent / "compress" / "models"))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--epochs", type=int, default=1000)
+    p.add_argument("--hidden", type=int, nargs="+", default=[3, 4])
+    p.add_argument("--corpus", nargs="*", help="mesh files (default: the synthetic corpus)")
+    p.set_defaults(handler=cmd_train_compressor)
+
     p = subparsers.add_parser("embed", help="embed a keyed watermark into a mesh file")
     p.add_argument("input")
     p.add_argument("-o", "--output", required=True, help="the marked mesh (OBJ, PLY, OFF, STL by extension)")
