@@ -7,6 +7,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from flow import Emit, StageContext, stage
+from plugins.io.common import atomic_write
 from plugins.io.dispatch import SUPPORTED_EXTENSIONS, read_mesh, write_mesh
 from plugins.io.synthetic import synthetic_shape
 from plugins.mesh import Mesh
@@ -62,6 +63,7 @@ def _synthetic_level(entry, context: StageContext) -> int | None:
 
 
 SYNTHETIC_DEFAULT_LEVEL = 6
+COMPRESSED = ".mmz"  # meshmark's compressed format (plugins.compress.mmz)
 
 
 @stage("io.read", "default", source=True)
@@ -69,7 +71,8 @@ def read_meshes(*, paths: list[str], context: StageContext) -> Iterator[Emit]:
     """Read meshes from OBJ, PLY, OFF or STL files, one at a time.
 
     The entry ``synthetic`` (or ``synthetic:LEVEL``) is meshmark's built-in test shape (level 6:
-    40,962 vertices), so every pipeline runs without external data.
+    40,962 vertices), so every pipeline runs without external data. ``.mmz`` files (meshmark's
+    compressed format) are decoded.
 
     Each entry of ``paths`` is a file or a glob pattern (matches sorted); relative paths are resolved
     against the pipeline's folder, then the working folder. Each mesh is emitted with key = file stem
@@ -93,7 +96,13 @@ def read_meshes(*, paths: list[str], context: StageContext) -> Iterator[Emit]:
             i += 1
             key = f"{stem}-{i}"
         used.add(key)
-        V, F, info = read_mesh(f)
+        if f.suffix.lower() == COMPRESSED:
+            from plugins.compress.mmz import decompress_mesh
+
+            V, F, report = decompress_mesh(f.read_bytes())
+            info = {"format": "mmz", "encoding": "meshmark-compressed", "warnings": []}
+        else:
+            V, F, info = read_mesh(f)
         for w in info["warnings"]:
             context.warn(f"{f.name}: {w}")
         meta = {"format": info["format"], "encoding": info["encoding"]}
@@ -134,20 +143,23 @@ def write(mesh: Mesh, *, path: str = "{name}.ply", binary: bool = True, context:
             f"node {context.node!r}: path template {path!r} may use only {{name}} and {{key}}: {exc}"
         ) from None
     suffix = Path(name).suffix.lower()
-    if suffix not in SUPPORTED_EXTENSIONS:
+    if suffix not in SUPPORTED_EXTENSIONS + (COMPRESSED,):
         raise ValueError(
-            f"node {context.node!r}: expected a path ending in {', '.join(SUPPORTED_EXTENSIONS)}, got {name!r}"
+            f"node {context.node!r}: expected a path ending in {', '.join(SUPPORTED_EXTENSIONS + (COMPRESSED,))}, "
+            f"got {name!r}"
         )
     target = context.output_path(name)
     root = Path(context.run_dir).resolve()
     if root == target.parent or root in target.parent.parents:
         target.parent.mkdir(parents=True, exist_ok=True)
-    write_mesh(
-        target,
-        mesh.V,
-        mesh.F,
-        binary=binary if suffix in (".ply", ".stl") else None,
-        force=context.force,
-        protect=(mesh.path,) if mesh.path else (),
-    )
+    protect = (mesh.path,) if mesh.path else ()
+    if suffix == COMPRESSED:
+        # the compressed file format: no further decimation, the codes of the shipped MLFF model
+        from plugins.compress.mmz import compress_mesh
+
+        data, _ = compress_mesh(mesh.V, mesh.F, face_ratio=1.0)
+        atomic_write(target, lambda fh: fh.write(data), force=context.force, protect=protect)
+    else:
+        write_mesh(target, mesh.V, mesh.F, binary=binary if suffix in (".ply", ".stl") else None,
+                   force=context.force, protect=protect)
     return mesh.replace(meta={"written": str(target)})
