@@ -39,7 +39,9 @@ class PayloadSpec:
         if self.kind == "image":
             return Payload.from_image(self.image, size=self.logo_size or None)
         # sized to a quarter of the capacity: ~32 chips per pixel keep the unattacked BER at zero
-        side = self.logo_size or min(128, int(math.isqrt(max(capacity_bits // LOGO_SHARE, 0))))
+        # (at least 16x16 when the capacity allows it at all)
+        side = self.logo_size or min(128, max(int(math.isqrt(max(capacity_bits // LOGO_SHARE, 0))),
+                                              16 if capacity_bits >= 256 else 0))
         if side < 16:
             raise ValueError(f"this mesh carries {capacity_bits} bits at this distortion: too few for a logo "
                              "(16x16 = 256 bits at least); embed a short message or bits instead, or a finer mesh")
