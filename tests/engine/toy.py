@@ -86,3 +86,10 @@ class ToyPlugin:
 
 
 plugin = ToyPlugin()
+
+
+def toy_registry():
+    """A registry with only the toy stages (a picklable factory for executors that rebuild it on workers)."""
+    from flow.plugins import load_plugins
+
+    return load_plugins(builtins=False, entry_points=False, extra={"toy": plugin}).registry
