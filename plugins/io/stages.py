@@ -82,7 +82,8 @@ def read_meshes(*, paths: list[str], context: StageContext) -> Iterator[Emit]:
     if isinstance(paths, str | Path):
         paths = [paths]
     builtin = {i: p for i, p in enumerate(paths) if _synthetic_level(p, context) is not None}
-    files = _expand([p for p in paths if p not in builtin.values()], context) if len(builtin) < len(paths) else []
+    rest = [p for p in paths if p not in builtin.values()]
+    files = _expand(rest, context) if rest or not builtin else []
     used: set[str] = set()
     for entry in builtin.values():
         level = _synthetic_level(entry, context)
