@@ -16,12 +16,15 @@ class NullProgress:
     def item_done(self, key: str, status: str):
         pass
 
+    def node_started(self, key: str, node: str):
+        pass
+
     def finish(self):
         pass
 
 
 class LineProgress(NullProgress):
-    """``[paper] 3 items (1 failed) · now: bunny · 12.4 s`` rewritten in place on a TTY."""
+    """``[paper] 3 items (1 failed) · now: bunny · embed · 12.4 s`` rewritten in place on a TTY."""
 
     def __init__(self, stream=None, min_interval: float = 0.1):
         self.stream = stream or sys.stderr
@@ -47,6 +50,9 @@ class LineProgress(NullProgress):
 
     def item_started(self, key: str):
         self._draw(f"now: {key}", force=True)
+
+    def node_started(self, key: str, node: str):
+        self._draw(f"now: {key} · {node}")
 
     def item_done(self, key: str, status: str):
         self.done += 1

@@ -317,7 +317,7 @@ class ItemProcessor:
             combos = new
         return combos
 
-    def process(self, key: Key, value: Any, source_id: str) -> tuple[dict[str, NodeStats], list[Failure], list, dict]:
+    def process(self, key: Key, value: Any, source_id: str, on_node=None) -> tuple[dict[str, NodeStats], list[Failure], list, dict]:
         """Push one source item through the graph.
 
         Returns
@@ -340,6 +340,8 @@ class ItemProcessor:
                 sink_calls.extend((nid, k, kw) for k, kw in calls)
                 continue
             st = stats.setdefault(nid, NodeStats())
+            if on_node is not None:
+                on_node(nid)
             results[nid] = self._run_node(nid, calls, st, failures)
             if nid in self.settings.collect:
                 collected[nid] = {key_str(k): v for k, v in results[nid].items() if not isinstance(v, Failure)}
@@ -465,7 +467,8 @@ class LocalExecutor:
             for key, value in iterate_source(graph, registry, settings, stats, failures, source_items):
                 progress.item_started(key_str(key))
                 t0 = time.perf_counter()
-                st, fl, sink_calls, collected = processor.process(key, value, source_id)
+                st, fl, sink_calls, collected = processor.process(
+                    key, value, source_id, on_node=lambda nid, k=key_str(key): progress.node_started(k, nid))
                 sinks.deliver(sink_calls, st, fl)
                 for nid, s in st.items():
                     stats.setdefault(nid, NodeStats()).add(s)

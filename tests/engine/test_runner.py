@@ -186,3 +186,19 @@ nodes:
 """)
     assert [graph.nodes[n].segments for n in graph.order if n.startswith("m[")] == [("attack=up",), ("attack=down",)]
     assert set(sink_seen()) == {"n0/attack=up", "n0/attack=down"}
+
+
+def test_progress_reports_items_and_nodes(toys):
+    import io
+
+    from flow.progress import LineProgress
+
+    graph = load_pipeline("t.yaml", toys.registry, text="""
+nodes:
+  src: {stage: toy.numbers, params: {count: 2}}
+  a: {stage: toy.add, inputs: {x: src}}
+""")
+    stream = io.StringIO()
+    result = LocalExecutor().run(graph, toys.registry, RunSettings(), progress=LineProgress(stream, min_interval=0))
+    text = stream.getvalue()
+    assert result.ok and "now: n0 · a" in text and "now: n1" in text and "2 items" in text
