@@ -2,23 +2,9 @@
 
 import numpy as np
 import pytest
+from conftest import star_mesh
 
 from plugins.attack import PAPER_ATTACKS, random_similarity, rotate, rotation_matrix, scale, translate
-
-
-def star_mesh(seed=0, levels=3):
-    """A star-shaped, asymmetric closed mesh: a subdivided octahedron pushed out by seeded bumps."""
-    from plugins.attack.connectivity import midpoint_subdivide
-
-    V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=float)
-    F = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
-    V, F = midpoint_subdivide(V, F, levels)
-    U = V / np.linalg.norm(V, axis=1, keepdims=True)
-    rng = np.random.default_rng(seed)
-    d = rng.standard_normal((6, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    r = 1 + (rng.uniform(0.2, 0.6, 6)[None, :] * np.exp(-((U @ d.T - 1) ** 2) / 0.08)).sum(axis=1)
-    return U * r[:, None], F
 
 
 def edge_lengths(V, F):

@@ -3,7 +3,6 @@
 This is all a plugin needs: stages decorated with ``@flow.stage`` and one ``@hookimpl``.
 """
 
-import numpy as np
 
 from flow import hookimpl, stage
 

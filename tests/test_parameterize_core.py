@@ -1,0 +1,148 @@
+"""Spherical parameterization: closed-form cases, Möbius centring, topology checks, diagnostics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from plugins.parameterize import (
+    TopologyError,
+    check_sphere_topology,
+    conformal_sphere,
+    moebius_center,
+    parameterization_diagnostics,
+    progressive_sphere,
+    radial_sphere,
+)
+from plugins.parameterize.diagnostics import count_flipped, spherical_triangle_areas
+from plugins.parameterize.moebius import align_rotation, moebius_boost, weighted_centroid
+
+
+def icosphere(levels: int = 2):
+    """Icosahedron refined by 1:4 subdivision with projection to the unit sphere (outward)."""
+    t = (1 + 5 ** 0.5) / 2
+    V = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t], [0, -1, -t],
+                  [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], dtype=float)
+    F = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
+                  [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
+                  [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]], dtype=np.int64)
+    V /= np.linalg.norm(V, axis=1, keepdims=True)
+    for _ in range(levels):
+        E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+        uniq, inv = np.unique(E, axis=0, return_inverse=True)
+        mid = V[uniq].mean(axis=1)
+        mid /= np.linalg.norm(mid, axis=1, keepdims=True)
+        m = len(F)
+        a, b, c = (len(V) + inv.ravel()[k * m:(k + 1) * m] for k in range(3))
+        V = np.vstack([V, mid])
+        F = np.vstack([np.c_[F[:, 0], a, c], np.c_[a, F[:, 1], b], np.c_[c, b, F[:, 2]], np.c_[a, b, c]])
+    return V, F
+
+
+def torus(n=24, m=12):
+    u, v = np.meshgrid(np.arange(n), np.arange(m), indexing="ij")
+    th, ph = 2 * np.pi * u / n, 2 * np.pi * v / m
+    V = np.c_[((2 + np.cos(ph)) * np.cos(th)).ravel(), ((2 + np.cos(ph)) * np.sin(th)).ravel(), np.sin(ph).ravel()]
+    idx = lambda i, j: (i % n) * m + (j % m)  # noqa: E731
+    F = []
+    for i in range(n):
+        for j in range(m):
+            F.append([idx(i, j), idx(i + 1, j), idx(i + 1, j + 1)])
+            F.append([idx(i, j), idx(i + 1, j + 1), idx(i, j + 1)])
+    return V, np.array(F, dtype=np.int64)
+
+
+def test_icosphere_is_outward_and_closed():
+    V, F = icosphere(2)
+    assert len(V) == 162 and len(F) == 320
+    check_sphere_topology(V, F)
+    assert count_flipped(V, F) == 0
+    assert np.isclose(spherical_triangle_areas(V, F).sum(), 4 * np.pi)
+
+
+@pytest.mark.parametrize("method", [conformal_sphere, progressive_sphere])
+def test_sphere_maps_to_itself(method):
+    V, F = icosphere(3)
+    S = method(V, F)
+    S = moebius_center(S, F, weights=np.ones(len(F)))
+    S, _ = align_rotation(S, V)
+    assert np.abs(np.linalg.norm(S, axis=1) - 1).max() < 1e-12
+    assert np.abs(S - V).max() < 0.05
+    d = parameterization_diagnostics(V, F, S)
+    assert d["flipped"] == 0 and d["low_density_area"] == 0.0 and d["area_distortion"] < 0.05
+
+
+def test_moebius_center_leaves_centred_icosphere_unchanged():
+    V, F = icosphere(2)
+    S = moebius_center(V, F)
+    assert np.abs(S - V).max() < 1e-12
+
+
+def test_moebius_center_is_idempotent_and_centres():
+    V, F = icosphere(3)
+    rng = np.random.default_rng(0)
+    w = rng.uniform(0.5, 2.0, len(F))
+    S0 = moebius_boost(V, np.array([0.5, -0.2, 0.3]))
+    S1 = moebius_center(S0, F, weights=w)
+    from plugins.parameterize.moebius import vertex_weights_from_faces
+
+    assert np.linalg.norm(weighted_centroid(S1, vertex_weights_from_faces(F, len(V), w))) < 1e-10
+    S2 = moebius_center(S1, F, weights=w)
+    assert np.abs(S2 - S1).max() < 1e-10
+    assert count_flipped(S1, F) == 0
+
+
+def test_moebius_center_rejects_bad_input():
+    V, F = icosphere(1)
+    with pytest.raises(ValueError, match="weights"):
+        moebius_center(V, F, weights=np.ones(7))
+    with pytest.raises(ValueError, match=r"\(n, 3\)"):
+        moebius_center(V[:, :2], F)
+
+
+@pytest.mark.parametrize("fixture", ["tetrahedron", "octahedron"])
+@pytest.mark.parametrize("method", [conformal_sphere, progressive_sphere])
+def test_platonic_solids_map_without_flips(fixture, method, request):
+    V, F = request.getfixturevalue(fixture)
+    S = method(V, F)
+    assert np.allclose(np.linalg.norm(S, axis=1), 1)
+    assert parameterization_diagnostics(V, F, S)["flipped"] == 0
+
+
+def test_diagnostics_closed_form():
+    V, F = icosphere(2)
+    d = parameterization_diagnostics(V, F, V)
+    assert d == pytest.approx({"flipped": 0, "low_density_area": 0.0, "area_distortion": 0.0, "coverage": 1.0},
+                              abs=0.02)
+    Sflip = V.copy()
+    a, b = F[0, 0], F[0, 1]
+    Sflip[[a, b]] = Sflip[[b, a]]  # swapping two neighbours folds the triangles between them
+    assert parameterization_diagnostics(V, F, Sflip)["flipped"] > 0
+    with pytest.raises(ValueError, match="S must be"):
+        parameterization_diagnostics(V, F, V[:-1])
+
+
+def test_topology_check_messages():
+    V, F = torus()
+    with pytest.raises(TopologyError, match="genus 1"):
+        check_sphere_topology(V, F)
+    Vi, Fi = icosphere(1)
+    with pytest.raises(TopologyError, match="open"):
+        check_sphere_topology(Vi, Fi[1:])
+    with pytest.raises(TopologyError, match="components"):
+        check_sphere_topology(np.vstack([Vi, Vi + 3]), np.vstack([Fi, Fi + len(Vi)]))
+    with pytest.raises(TopologyError, match="used by no face"):
+        check_sphere_topology(np.vstack([Vi, [[5.0, 5, 5]]]), Fi)
+    with pytest.raises(TopologyError, match="same direction"):
+        Fb = Fi.copy()
+        Fb[0] = Fb[0, ::-1]
+        check_sphere_topology(Vi, Fb)
+
+
+def test_radial_never_raises_on_torus():
+    V, F = torus()
+    S = radial_sphere(V, F)
+    assert S.shape == V.shape and np.allclose(np.linalg.norm(S, axis=1), 1)
+    d = parameterization_diagnostics(V, F, S)
+    assert d["flipped"] > 0  # a torus cannot map bijectively
+    assert 0.0 <= d["coverage"] <= 1.0
