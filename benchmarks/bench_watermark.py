@@ -29,7 +29,6 @@ from plugins import api  # noqa: E402
 from plugins.attack import codec, connectivity, geometric, noise  # noqa: E402
 from plugins.attack.presets import PAPER_ATTACKS, apply_preset  # noqa: E402
 from plugins.io import read_mesh  # noqa: E402
-from plugins.mesh import Mesh  # noqa: E402
 from plugins.register.icp import align, apply_transform  # noqa: E402
 from plugins.watermark.extract import decode_reading, read_suspect  # noqa: E402
 

@@ -467,8 +467,9 @@ class LocalExecutor:
             for key, value in iterate_source(graph, registry, settings, stats, failures, source_items):
                 progress.item_started(key_str(key))
                 t0 = time.perf_counter()
+                item = key_str(key)
                 st, fl, sink_calls, collected = processor.process(
-                    key, value, source_id, on_node=lambda nid, k=key_str(key): progress.node_started(k, nid))
+                    key, value, source_id, on_node=lambda nid, item=item: progress.node_started(item, nid))
                 sinks.deliver(sink_calls, st, fl)
                 for nid, s in st.items():
                     stats.setdefault(nid, NodeStats()).add(s)

@@ -44,7 +44,7 @@ class Mesh:
     def n_faces(self) -> int:
         return int(self.F.shape[0])
 
-    def replace(self, **changes) -> "Mesh":
+    def replace(self, **changes) -> Mesh:
         """A copy with some fields changed (stages never mutate their inputs)."""
         meta = dict(self.meta)
         meta.update(changes.pop("meta", {}))
