@@ -48,9 +48,14 @@ nodes:
     inputs: {mesh: embed_n.mesh}
     sweep: {name: "${attacks}"}
     tag: "attack={name}"
+  recompress_n:
+    stage: compress.mlff
+    inputs: {mesh: embed_n.mesh}
+    params: {face_ratio: 1.0}
+    tag: attack=lossy-mlff
   align_n:
     stage: register.align
-    inputs: {suspect: [embed_n.mesh, attack_n], reference: prepare_n.mesh}
+    inputs: {suspect: [embed_n.mesh, attack_n, recompress_n], reference: prepare_n.mesh}
   extract_n:
     stage: watermark.extract
     inputs: {suspect: align_n, record: embed_n.record, expected: embed_n}

@@ -3,7 +3,7 @@ description: >
   The paper's experiment (section 4) on each model: compress (edge collapse + MLFF network,
   ONNX), map to the sphere, sample, Butterfly lifting wavelets (3 levels), embed a logo (the
   built-in one sized to the model's capacity, or --set image=FILE), the paper's eight attacks,
-  register (ICP), extract, BER and distortion; and the same in the normal (uncompressed) domain,
+  plus a round trip through meshmark's own compressor (lossy-mlff), register (ICP), extract, BER and distortion; and the same in the normal (uncompressed) domain,
   the paper's reference method [13], so the report puts Tables 4.2 and 4.3 side by side.
 secrets: [key]
 params:
@@ -59,9 +59,14 @@ nodes:
     inputs: {mesh: embed_c.mesh}
     sweep: {name: "${attacks}"}
     tag: "attack={name}"
+  recompress_c:
+    stage: compress.mlff
+    inputs: {mesh: embed_c.mesh}
+    params: {face_ratio: 1.0}
+    tag: attack=lossy-mlff
   align_c:
     stage: register.align
-    inputs: {suspect: [embed_c.mesh, attack_c], reference: prepare_c.mesh}
+    inputs: {suspect: [embed_c.mesh, attack_c, recompress_c], reference: prepare_c.mesh}
   extract_c:
     stage: watermark.extract
     inputs: {suspect: align_c, record: embed_c.record, expected: embed_c}
@@ -104,9 +109,14 @@ nodes:
     inputs: {mesh: embed_n.mesh}
     sweep: {name: "${attacks}"}
     tag: "attack={name}"
+  recompress_n:
+    stage: compress.mlff
+    inputs: {mesh: embed_n.mesh}
+    params: {face_ratio: 1.0}
+    tag: attack=lossy-mlff
   align_n:
     stage: register.align
-    inputs: {suspect: [embed_n.mesh, attack_n], reference: prepare_n.mesh}
+    inputs: {suspect: [embed_n.mesh, attack_n, recompress_n], reference: prepare_n.mesh}
   extract_n:
     stage: watermark.extract
     inputs: {suspect: align_n, record: embed_n.record, expected: embed_n}

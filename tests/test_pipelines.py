@@ -106,7 +106,7 @@ def test_paper_pipeline_on_a_small_model(tmp_path):
     assert "Table 4.2" in text and "Table 4.3" in text and "Table 2.1" in text
     rows = [json.loads(x) for x in (run_dir / "report" / "results.jsonl").read_text().splitlines()]
     ber = [r for r in rows if "ber" in r]
-    assert len(ber) == 18  # 9 suspects (none + 8 attacks) x 2 domains
+    assert len(ber) == 20  # 10 suspects (none, the 8 attacks, our compressor) x 2 domains
     assert {r["domain"] for r in ber} == {"compressed", "normal"}
     assert all(r["detected"] for r in ber)
     assert list((run_dir / "report" / "figures").glob("*.png"))
