@@ -146,3 +146,19 @@ def test_radial_never_raises_on_torus():
     d = parameterization_diagnostics(V, F, S)
     assert d["flipped"] > 0  # a torus cannot map bijectively
     assert 0.0 <= d["coverage"] <= 1.0
+
+
+def test_progressive_rejects_unknown_methods():
+    V, F = icosphere(1)
+    with pytest.raises(ValueError, match="base_method"):
+        progressive_sphere(V, F, base_method="magic")
+    with pytest.raises(ValueError, match="area_method"):
+        progressive_sphere(V, F, area_method="magic")
+
+
+def test_inward_oriented_input_is_handled():
+    V, F = icosphere(2)
+    Fin = F[:, ::-1].copy()
+    S = conformal_sphere(V, Fin)
+    d = parameterization_diagnostics(V, Fin, S)
+    assert d["flipped"] == 0 and d["low_density_area"] == 0.0

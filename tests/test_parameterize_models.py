@@ -60,13 +60,35 @@ def test_small_models_bijective(name):
     assert d["flipped"] == 0 and out.bijective
     assert set(["flipped", "low_density_area", "area_distortion", "coverage"]) <= set(d)
     assert np.allclose(np.linalg.norm(out.S, axis=1), 1)
-    assert d["coverage"] > 0.6  # measured 0.75..0.91; target (>= 0.95) not reached yet
+    assert d["coverage"] > 0.95  # measured 0.986 (cow) .. 1.0 (spot)
+    assert d["low_density_area"] == pytest.approx(1 - d["coverage"])
 
 
 def test_progressive_small_model():
     V, F = read_obj(shared_model("spot.obj"))
     out = sphere_progressive(Mesh(V, F, name="spot"), context=ctx())
     assert out.diagnostics["flipped"] == 0 and out.method == "progressive"
+    assert out.diagnostics["low_density_area"] < 0.05
+
+
+def test_area_correction_beats_conformal():
+    from plugins.parameterize import conformal_sphere, parameterization_diagnostics
+
+    V, F = read_obj(shared_model("spot.obj"))
+    conformal = parameterization_diagnostics(V, F, conformal_sphere(V, F, area_correction=False))
+    corrected = parameterization_diagnostics(V, F, conformal_sphere(V, F))
+    assert conformal["flipped"] == 0 and corrected["flipped"] == 0
+    assert conformal["low_density_area"] > 0.2  # the conformal map starves the legs and ears
+    assert corrected["low_density_area"] < 0.05
+    assert corrected["area_distortion"] < 0.5 * conformal["area_distortion"]
+
+
+def test_stage_output_does_not_mutate_input():
+    V, F = read_obj(shared_model("bunny-libigl.obj"))
+    mesh = Mesh(V, F)
+    V0 = mesh.V.copy()
+    out = sphere_cmcf(mesh, context=ctx())
+    assert np.array_equal(mesh.V, V0) and out.mesh is mesh and out.S.shape == V.shape
 
 
 def test_cmcf_is_deterministic():
@@ -93,10 +115,15 @@ def test_radial_on_genus_one_reports():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["armadillo-odedstein.obj", "stanford-bunny.obj", "horse.obj"])
-def test_large_models_bijective(name):
+@pytest.mark.parametrize(
+    "name, max_low_density",
+    # measured: armadillo 0.006, filled stanford bunny ~0.01, horse ~0.09 (target 0.05 not reached)
+    [("armadillo-odedstein.obj", 0.05), ("stanford-bunny.obj", 0.05), ("horse.obj", 0.15)],
+)
+def test_large_models_bijective(name, max_low_density):
     V, F = read_obj(shared_model(name))
     if name == "stanford-bunny.obj":
         V, F = fill_holes(V, F)
     out = sphere_cmcf(Mesh(V, F), context=ctx())
     assert out.diagnostics["flipped"] == 0
+    assert out.diagnostics["low_density_area"] < max_low_density

@@ -1,0 +1,128 @@
+"""Benchmark of the spherical parameterization: quality and time per shared model, and scaling.
+
+Run:  .venv/bin/python benchmarks/bench_parameterize.py [--repeats 3] [--methods cmcf,progressive]
+                                                         [--no-scaling] [--models spot,horse]
+
+Prints one row per (model, method): vertices, median seconds of ``repeats`` runs (the stage's own
+work: topology check excluded), flipped triangles, low_density_area, area_distortion,
+max_density_ratio; then time vs vertex count over 1:4-subdivided copies of spot (about 3k..190k
+vertices) with the log-log slope. The machine may be shared: medians, not minima.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from plugins.parameterize import (  # noqa: E402
+    conformal_sphere,
+    density_statistics,
+    parameterization_diagnostics,
+    progressive_sphere,
+    radial_sphere,
+)
+
+MODELS = ROOT.parent / "shared" / "models"
+GOOD = ["spot.obj", "cow-libigl.obj", "bunny-libigl.obj", "armadillo-odedstein.obj", "stanford-bunny.obj",
+        "horse.obj"]
+METHODS = {"cmcf": conformal_sphere, "progressive": progressive_sphere, "radial": radial_sphere}
+
+
+def read_obj(path):
+    V, F = [], []
+    with open(path) as fh:
+        for line in fh:
+            if line.startswith("v "):
+                V.append([float(x) for x in line.split()[1:4]])
+            elif line.startswith("f "):
+                F.append([int(t.split("/")[0]) - 1 for t in line.split()[1:4]])
+    return np.array(V), np.array(F, dtype=np.int64)
+
+
+def fill_holes(V, F):
+    """Drop unreferenced vertices and close each boundary loop with a centroid fan."""
+    import igl
+
+    used = np.unique(F)
+    remap = -np.ones(len(V), dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    V, F = V[used], remap[F]
+    newV, newF, k = [V], [F], len(V)
+    for loop in igl.boundary_loop_all(F):
+        loop = np.asarray(loop)
+        newV.append(V[loop].mean(axis=0, keepdims=True))
+        newF.append(np.c_[np.roll(loop, -1), loop, np.full(len(loop), k)])
+        k += 1
+    return np.vstack(newV), np.vstack(newF).astype(np.int64)
+
+
+def timed(fn, V, F, repeats):
+    times, S = [], None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        S = fn(V, F)
+        times.append(time.perf_counter() - t)
+    return float(np.median(times)), S
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--methods", default="cmcf,progressive")
+    ap.add_argument("--models", default=",".join(m[:-4] for m in GOOD))
+    ap.add_argument("--no-scaling", action="store_true")
+    args = ap.parse_args(argv)
+    methods = args.methods.split(",")
+    print(f"{'model':24s} {'vertices':>8s} {'method':>12s} {'seconds':>8s} {'flipped':>7s} "
+          f"{'low_dens':>8s} {'distort':>7s} {'max_ratio':>10s}")
+    for name in args.models.split(","):
+        path = MODELS / f"{name}.obj"
+        if not path.exists():
+            print(f"{name:24s} (missing)")
+            continue
+        V, F = read_obj(path)
+        if name == "stanford-bunny":
+            V, F = fill_holes(V, F)
+        for method in methods:
+            sec, S = timed(METHODS[method], V, F, args.repeats)
+            d = parameterization_diagnostics(V, F, S)
+            x = density_statistics(V, F, S)
+            print(f"{name:24s} {len(V):8d} {method:>12s} {sec:8.2f} {d['flipped']:7d} "
+                  f"{d['low_density_area']:8.3f} {d['area_distortion']:7.2f} {x['max_density_ratio']:10.3g}",
+                  flush=True)
+    if args.no_scaling or not (MODELS / "spot.obj").exists():
+        return
+    import igl
+
+    V, F = read_obj(MODELS / "spot.obj")
+    rng = np.random.default_rng(0)
+    print("\nscaling (spot, 1:4 subdivided, tiny seeded jitter)")
+    for method in methods:
+        ns, ts = [], []
+        Vk, Fk = V, F
+        for level in range(4):
+            if level:
+                Vk, Fk = igl.upsample(Vk, Fk)
+                Vk = Vk + rng.normal(scale=1e-4, size=Vk.shape)
+            if len(Vk) < 5000 and level == 0:
+                pass
+            sec, S = timed(METHODS[method], Vk, np.asarray(Fk, np.int64), max(1, args.repeats if len(Vk) < 60000 else 1))
+            d = parameterization_diagnostics(Vk, Fk, S)
+            ns.append(len(Vk))
+            ts.append(sec)
+            print(f"  {method:>12s} n={len(Vk):7d} seconds={sec:6.2f} flipped={d['flipped']} "
+                  f"low_density_area={d['low_density_area']:.3f}", flush=True)
+        big = [i for i, n in enumerate(ns) if n >= 5000]
+        slope = np.polyfit(np.log([ns[i] for i in big]), np.log([ts[i] for i in big]), 1)[0]
+        print(f"  {method:>12s} log-log slope (n >= 5k): {slope:.2f}")
+
+
+if __name__ == "__main__":
+    main()

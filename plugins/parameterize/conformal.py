@@ -1,0 +1,331 @@
+"""Conformal spherical parameterization by conformalized mean curvature flow, made fast with a
+two-level hierarchy, plus the shared multiresolution helpers (decimation, prolongation, spherical
+untangling) that the other bijective methods reuse.
+
+Conformalized mean curvature flow (Kazhdan, Solomon, Ben-Chen 2012): with the cotangent Laplacian
+``L`` of the *input* fixed and the (Voronoi) mass matrix ``M_k`` of the current surface, each
+implicit step solves ``(M_k - dt L) V_{k+1} = M_k V_k`` and re-centres / re-scales to area 4 pi.
+A genus-0 surface flows to a round sphere; central projection gives a conformal spherical map.
+
+Speed: the flow runs on a decimated copy (about 600 vertices), where each factorization costs
+milliseconds; the map is then area-corrected and prolonged level by level (ratio 3) to the full
+mesh: fine vertices are placed through their closest point on the coarser surface (barycentric
+coordinates in the coarse face, mapped by the coarse spherical triangle) and the few triangles
+that fold are repaired by local spherical Tutte relaxation. Decimation uses fast_simplification
+when its output keeps the sphere topology (checked), else libigl's ``igl.decimate``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+
+from .diagnostics import mesh_topology, orientation_signs
+from .moebius import moebius_center
+
+__all__ = [
+    "conformal_sphere",
+    "cmcf_flow",
+    "normalize_surface",
+    "decimate_for_hierarchy",
+    "prolong_to_fine",
+    "spherical_untangle",
+    "uniform_adjacency",
+    "surface_face_areas",
+    "signed_volume",
+    "outward_faces",
+]
+
+
+def signed_volume(V: np.ndarray, F: np.ndarray) -> float:
+    """Signed enclosed volume (positive for an outward-oriented closed surface)."""
+    c = V.mean(axis=0)
+    A, B, C = V[F[:, 0]] - c, V[F[:, 1]] - c, V[F[:, 2]] - c
+    return float(np.einsum("ij,ij->i", A, np.cross(B, C)).sum() / 6.0)
+
+
+def outward_faces(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """``F`` itself when the surface is outward oriented, else ``F`` with every triangle reversed
+    (so the internal algorithms can assume ``det[S_a, S_b, S_c] > 0``)."""
+    return F if signed_volume(V, F) >= 0 else np.ascontiguousarray(F[:, ::-1])
+
+
+def surface_face_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Triangle areas, shape ``(m,)``."""
+    return 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+
+
+def normalize_surface(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Centre (area-weighted) and scale ``V`` to total area ``4 pi``; a copy."""
+    A = surface_face_areas(V, F)
+    c = (A[:, None] * V[F].mean(axis=1)).sum(axis=0) / A.sum()
+    return (V - c) * np.sqrt(4 * np.pi / A.sum())
+
+
+def uniform_adjacency(F: np.ndarray, n: int) -> sp.csr_matrix:
+    """Symmetric 0/1 vertex adjacency, shape ``(n, n)``."""
+    i = F.ravel()
+    j = F[:, [1, 2, 0]].ravel()
+    A = sp.coo_matrix((np.ones(2 * len(i)), (np.r_[i, j], np.r_[j, i])), shape=(n, n)).tocsr()
+    A.data[:] = 1.0
+    return A
+
+
+def cmcf_flow(V: np.ndarray, F: np.ndarray, *, steps: int = 10, time_step: float = 0.5,
+              sphericity_tol: float = 1e-3) -> np.ndarray:
+    """Run conformalized mean curvature flow and return the flowed surface (area 4 pi, centred).
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+    steps : int
+        Implicit steps at most.
+    time_step : float
+        ``dt`` for a surface of area 4 pi (large steps are stable: the scheme is implicit).
+    sphericity_tol : float
+        Stop early when the relative standard deviation of ``|V - c|`` falls below it.
+
+    Returns
+    -------
+    (n, 3) float64
+    """
+    import igl
+
+    X = normalize_surface(V, F)
+    L = igl.cotmatrix(X, F)
+    for _ in range(steps):
+        M = igl.massmatrix(X, F, igl.MASSMATRIX_TYPE_VORONOI)
+        X = sla.splu((M - time_step * L).tocsc()).solve(M @ X)
+        X = normalize_surface(X, F)
+        r = np.linalg.norm(X, axis=1)
+        if r.std() / r.mean() < sphericity_tol:
+            break
+    return X
+
+
+def spherical_untangle(S: np.ndarray, F: np.ndarray, *, rings: int = 1, max_rounds: int = 60,
+                       min_det: float = 0.0, max_fraction: float = 0.5,
+                       vertex_log_weights: np.ndarray | None = None) -> np.ndarray:
+    """Remove folded triangles of a spherical map by local Tutte relaxation.
+
+    Each round frees the vertices of the folded faces and ``rings + round // 3`` rings around them and
+    solves the uniform (Tutte) Laplace equation for them with the other vertices fixed, in 3D, then
+    projects back to the sphere. Regions grow until no face is folded.
+
+    Parameters
+    ----------
+    S : (n, 3) float64
+        Unit vectors.
+    F : (m, 3) int64
+    rings : int
+        Initial ring count around the folded faces.
+    max_rounds : int
+    min_det : float
+        Faces with ``det[S_a, S_b, S_c] <= min_det`` count as folded.
+    max_fraction : float
+        Give up (return the current map) when the region would exceed this fraction of vertices.
+    vertex_log_weights : (n,) float64, optional
+        Edge weights ``exp((q_i + q_j) / 2)`` instead of uniform ones (the weights of an
+        area-corrected Tutte map, so relaxation does not undo the area correction).
+
+    Returns
+    -------
+    (n, 3) float64
+        The relaxed map, or the input when relaxation would leave more folded faces.
+    """
+    S = np.array(S, dtype=float, copy=True)
+    S_start = S.copy()
+    n_start = int((orientation_signs(S, F) <= min_det).sum())
+    n = len(S)
+    A = None
+    for r in range(max_rounds):
+        bad = orientation_signs(S, F) <= min_det
+        if not bad.any():
+            break
+        if A is None:
+            A = uniform_adjacency(F, n)
+            if vertex_log_weights is not None:
+                q = np.asarray(vertex_log_weights, dtype=float)
+                A = A.tocoo()
+                A = sp.csr_matrix((np.exp(0.5 * (q[A.row] + q[A.col]) - q.max()), (A.row, A.col)), shape=(n, n))
+        free = np.zeros(n, dtype=bool)
+        free[F[bad].ravel()] = True
+        for _ in range(rings + r // 3):
+            free = free | (A @ free.astype(float) > 0)
+        if free.sum() > max_fraction * n:
+            break  # a global problem: local relaxation cannot fix it (the caller decides)
+        fi = np.flatnonzero(free)
+        bi = np.flatnonzero(~free)
+        deg = np.asarray(A[fi].sum(axis=1)).ravel()
+        Aff = A[fi][:, fi]
+        Afb = A[fi][:, bi]
+        K = (sp.diags(deg) - Aff).tocsc()
+        X = sla.splu(K).solve(np.asarray(Afb @ S[bi]))
+        nx = np.linalg.norm(X, axis=1, keepdims=True)
+        if not np.isfinite(X).all() or (nx < 1e-12).any():
+            break
+        S[fi] = X / nx
+    if (orientation_signs(S, F) <= min_det).sum() > n_start:
+        return S_start  # never hand back a worse map
+    return S
+
+
+def decimate_for_hierarchy(V: np.ndarray, F: np.ndarray, target_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """A coarse copy with about ``target_vertices`` vertices and the same (sphere) topology.
+
+    Tries ``fast_simplification`` (fast) and checks the result; falls back to libigl's
+    topology-preserving ``igl.decimate`` when the fast one broke the topology.
+    """
+    import igl
+
+    n = len(V)
+    if target_vertices >= n:
+        return V.copy(), F.copy()
+    try:
+        import fast_simplification
+    except ImportError:  # pragma: no cover - listed dependency
+        fast_simplification = None
+    for agg in (7.0, 3.0, 1.0) if fast_simplification is not None else ():
+        Vc, Fc = fast_simplification.simplify(V, F, 1.0 - target_vertices / n, agg=agg)
+        Vc, Fc = np.asarray(Vc, float), np.asarray(Fc, np.int64)
+        used = np.unique(Fc)
+        if len(used) < len(Vc):
+            remap = -np.ones(len(Vc), dtype=np.int64)
+            remap[used] = np.arange(len(used))
+            Vc, Fc = Vc[used], remap[Fc]
+        t = mesh_topology(Vc, Fc)
+        if (t["boundary_edges"] == 0 and t["nonmanifold_edges"] == 0 and t["inconsistent_edges"] == 0
+                and t["nonmanifold_vertices"] == 0 and t["components"] == 1 and t["euler"] == 2
+                and t["degenerate_faces"] == 0):
+            return Vc, Fc
+    out = igl.decimate(V, F, 2 * target_vertices)
+    Vc, Fc = np.asarray(out[0], float), np.asarray(out[1], np.int64)
+    return Vc, Fc
+
+
+def prolong_to_fine(V: np.ndarray, Vc: np.ndarray, Fc: np.ndarray, Sc: np.ndarray,
+                    F: np.ndarray | None = None, *, anchored: bool = False) -> np.ndarray:
+    """Place fine vertices on the sphere through their closest point on the coarse surface.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+        Fine positions (same frame as ``Vc``).
+    Vc : (k, 3) float64
+    Fc : (l, 3) int64
+    Sc : (k, 3) float64
+        Coarse spherical map.
+    F : (m, 3) int64, optional
+        Fine faces (needed when ``anchored``).
+    anchored : bool
+        Refine the closest-point placement by an anchored Tutte solve (see the code comment).
+
+    Returns
+    -------
+    (n, 3) float64
+        Unit vectors.
+    """
+    import igl
+
+    _, face, P = igl.point_mesh_squared_distance(V, Vc, Fc)
+    face = np.asarray(face, dtype=np.int64)
+    T = Fc[face]
+    B = igl.barycentric_coordinates(P, Vc[T[:, 0]], Vc[T[:, 1]], Vc[T[:, 2]])
+    B = np.clip(np.nan_to_num(B, nan=1.0 / 3.0), 0.0, 1.0)
+    B /= B.sum(axis=1, keepdims=True)
+    S = np.einsum("ij,ijk->ik", B, Sc[T])
+    S /= np.linalg.norm(S, axis=1, keepdims=True)
+    if not anchored:
+        return S
+    # anchored Tutte refinement: the fine vertex nearest to each coarse vertex takes that coarse
+    # vertex's sphere position; all others solve the uniform Laplace equation (conjugate gradients
+    # started from the closest-point placement). With one anchor every few vertices the solve is
+    # local and inherits the coarse density, and it removes the folds closest-point projection
+    # makes in concave or thin parts.
+    from scipy.spatial import cKDTree
+
+    if F is None:
+        raise ValueError("anchored prolongation needs the fine faces F")
+    _, nearest = cKDTree(V).query(Vc)
+    anchor, first = np.unique(nearest, return_index=True)
+    n = len(V)
+    fixed = np.zeros(n, dtype=bool)
+    fixed[anchor] = True
+    S[anchor] = Sc[first]
+    A = uniform_adjacency(F, n)
+    fi, bi = np.flatnonzero(~fixed), np.flatnonzero(fixed)
+    Afree = A[fi]
+    deg = np.asarray(Afree.sum(axis=1)).ravel()
+    K = (sp.diags(deg) - Afree[:, fi]).tocsr()
+    rhs = np.asarray(Afree[:, bi] @ S[bi])
+    precond = sp.diags(1.0 / deg)
+    X = np.empty((len(fi), 3))
+    for k in range(3):
+        X[:, k], _ = sla.cg(K, rhs[:, k], x0=S[fi, k], rtol=1e-8, maxiter=200, M=precond)
+    S[fi] = X
+    return S / np.linalg.norm(S, axis=1, keepdims=True)
+
+
+def conformal_sphere(
+    V: np.ndarray,
+    F: np.ndarray,
+    *,
+    steps: int = 10,
+    time_step: float = 2.0,
+    coarse_vertices: int = 600,
+    area_correction: bool = True,
+    ratio: float = 3.0,
+) -> np.ndarray:
+    """Spherical map of a genus-0 mesh: CMCF on a coarse copy, Möbius centring, then (default)
+    area correction level by level on the way back to the full mesh.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+        Closed, manifold, genus 0 (not checked here; see
+        :func:`~plugins.parameterize.diagnostics.check_sphere_topology`). Inward-oriented
+        input is handled (the map then has the same inward orientation).
+    steps : int
+        CMCF implicit steps at most (on the coarse mesh).
+    time_step : float
+        CMCF step for area 4 pi.
+    coarse_vertices : int
+        Size of the coarse copy the flow runs on.
+    area_correction : bool
+        True: the conformal coarse map is area-corrected by iteratively reweighted spherical Tutte
+        relaxation on every level of a hierarchy (ratio ``ratio``) while it is prolonged to the
+        full mesh (:func:`~plugins.parameterize.progressive.progressive_sphere` with
+        ``base_method="cmcf"``). False: the conformal map itself (one prolongation from the coarse
+        copy, then untangling); it shrinks protrusions exponentially.
+    ratio : float
+        Size ratio of consecutive levels.
+
+    Returns
+    -------
+    (n, 3) float64
+        Unit vectors with no folded triangle (checked by the stages, which report the count).
+    """
+    V = np.asarray(V, dtype=float)
+    F = outward_faces(V, np.asarray(F, dtype=np.int64))
+    if area_correction:
+        from .progressive import progressive_sphere
+
+        return progressive_sphere(V, F, base_vertices=coarse_vertices, ratio=ratio, base_method="cmcf",
+                                  cmcf_steps=steps, cmcf_time_step=time_step)
+    Vn = normalize_surface(V, F)
+    if len(V) > 1.5 * coarse_vertices:
+        Vc, Fc = decimate_for_hierarchy(Vn, F, coarse_vertices)
+        Fc = outward_faces(Vc, Fc)
+    else:
+        Vc, Fc = Vn, F
+    X = cmcf_flow(Vc, Fc, steps=steps, time_step=time_step)
+    Sc = X / np.linalg.norm(X, axis=1, keepdims=True)
+    Sc = moebius_center(Sc, Fc, weights=surface_face_areas(Vc, Fc), tol=1e-10)
+    Sc = spherical_untangle(Sc, Fc)
+    if Vc is Vn:
+        return Sc
+    S = prolong_to_fine(Vn, Vc, Fc, Sc, F)
+    return spherical_untangle(S, F)
