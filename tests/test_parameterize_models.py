@@ -117,8 +117,9 @@ def test_radial_on_genus_one_reports():
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "name, max_low_density",
-    # measured: armadillo 0.006, filled stanford bunny ~0.01, horse ~0.09 (target 0.05 not reached)
-    [("armadillo-odedstein.obj", 0.05), ("stanford-bunny.obj", 0.05), ("horse.obj", 0.15)],
+    # measured: armadillo 0.006, filled stanford bunny 0.000, horse 0.037 (0.092 before the
+    # full-mesh scale-preserving candidate of progressive_sphere)
+    [("armadillo-odedstein.obj", 0.05), ("stanford-bunny.obj", 0.05), ("horse.obj", 0.05)],
 )
 def test_large_models_bijective(name, max_low_density):
     V, F = read_obj(shared_model(name))
@@ -127,3 +128,33 @@ def test_large_models_bijective(name, max_low_density):
     out = sphere_cmcf(Mesh(V, F), context=ctx())
     assert out.diagnostics["flipped"] == 0
     assert out.diagnostics["low_density_area"] < max_low_density
+
+
+
+def test_scale_preserving_untangle_keeps_density():
+    """``length_power=2`` repairs the scattered folds of a prolonged map without spreading its
+    compressed regions (uniform local Tutte relaxation does)."""
+    from plugins.parameterize import conformal_sphere, parameterization_diagnostics
+    from plugins.parameterize.conformal import (
+        decimate_for_hierarchy,
+        normalize_surface,
+        outward_faces,
+        prolong_to_fine,
+        spherical_untangle,
+    )
+
+    V, F = read_obj(shared_model("bunny-libigl.obj"))
+    F = outward_faces(V, F)
+    Vn = normalize_surface(V, F)
+    Vc, Fc = decimate_for_hierarchy(Vn, F, 1000)
+    Fc = outward_faces(Vc, Fc)
+    S = prolong_to_fine(Vn, Vc, Fc, conformal_sphere(Vc, Fc), F)
+    start = parameterization_diagnostics(V, F, S)
+    assert start["flipped"] > 0  # measured 39 folded faces, low-density area 0.004
+    kept = parameterization_diagnostics(V, F, spherical_untangle(S, F, rings=0, length_power=2.0))
+    uniform = parameterization_diagnostics(V, F, spherical_untangle(S, F))
+    assert kept["flipped"] == 0 and uniform["flipped"] == 0
+    # measured: kept 0.011, uniform 0.073
+    assert kept["low_density_area"] < 0.03
+    assert kept["low_density_area"] < 0.5 * uniform["low_density_area"]
+    assert kept["area_distortion"] < uniform["area_distortion"]

@@ -7,7 +7,8 @@ Two methods:
   multiplied by ``exp(-beta * log rho)`` each round (``rho`` = surface share / sphere share of a
   vertex star), so under-sampled regions get soft edges and expand. Weights are carried from level
   to level. Measured: low-density area 0-1.4 % on spot, cow, bunny, armadillo, the filled Stanford
-  bunny; 9 % on the horse (see benchmarks/bench_parameterize.py).
+  bunny; 3.7 % on the horse (see benchmarks/bench_parameterize.py), where the full-mesh level keeps
+  the prolonged map instead (see :func:`~.progressive.progressive_sphere`, ``finest_length_power``).
 * :func:`equalize_area`: a Moser / linearized Monge-Ampere flow, ``Laplace(phi) = log rho`` solved
   on the current sphere mesh, vertices moved along ``grad phi`` with a line search on
   ``sum a log(rho)^2`` and fold-safe step control (``area_method="flow"``). It works on moderate
@@ -236,7 +237,10 @@ def reweighted_tutte(
     n = len(S)
     a = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
     a = a / a.sum()
-    E = np.unique(np.sort(np.r_[F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=1), axis=0)
+    # unique undirected edges in lexicographic order (a 1-D integer key: np.unique(axis=0) is slow)
+    ends = np.sort(np.r_[F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=1)
+    key = np.unique(ends[:, 0] * np.int64(n) + ends[:, 1])
+    E = np.stack([key // n, key % n], axis=1)
     rows = np.r_[E[:, 0], E[:, 1]]
     cols = np.r_[E[:, 1], E[:, 0]]
     if vertex_log_weights is None:

@@ -107,7 +107,8 @@ def cmcf_flow(V: np.ndarray, F: np.ndarray, *, steps: int = 10, time_step: float
 
 def spherical_untangle(S: np.ndarray, F: np.ndarray, *, rings: int = 1, max_rounds: int = 60,
                        min_det: float = 0.0, max_fraction: float = 0.5,
-                       vertex_log_weights: np.ndarray | None = None) -> np.ndarray:
+                       vertex_log_weights: np.ndarray | None = None,
+                       length_power: float = 0.0) -> np.ndarray:
     """Remove folded triangles of a spherical map by local Tutte relaxation.
 
     Each round frees the vertices of the folded faces and ``rings + round // 3`` rings around them and
@@ -129,6 +130,11 @@ def spherical_untangle(S: np.ndarray, F: np.ndarray, *, rings: int = 1, max_roun
     vertex_log_weights : (n,) float64, optional
         Edge weights ``exp((q_i + q_j) / 2)`` instead of uniform ones (the weights of an
         area-corrected Tutte map, so relaxation does not undo the area correction).
+    length_power : float
+        Also multiply each edge weight by ``|S_i - S_j| ** -length_power``, lengths taken from the
+        input map. ``2`` makes the relaxed region keep the local scale of the input (compressed
+        regions stay compressed instead of being spread evenly), so repairing the scattered folds
+        of a prolonged map does not lose its area correction.
 
     Returns
     -------
@@ -146,7 +152,15 @@ def spherical_untangle(S: np.ndarray, F: np.ndarray, *, rings: int = 1, max_roun
             break
         if A is None:
             A = uniform_adjacency(F, n)
-            if vertex_log_weights is not None:
+            if length_power:
+                A = A.tocoo()
+                length = np.linalg.norm(S_start[A.row] - S_start[A.col], axis=1)
+                logw = -length_power * np.log(np.maximum(length, 1e-12))
+                if vertex_log_weights is not None:
+                    q = np.asarray(vertex_log_weights, dtype=float)
+                    logw += 0.5 * (q[A.row] + q[A.col])
+                A = sp.csr_matrix((np.exp(logw - logw.max()), (A.row, A.col)), shape=(n, n))
+            elif vertex_log_weights is not None:
                 q = np.asarray(vertex_log_weights, dtype=float)
                 A = A.tocoo()
                 A = sp.csr_matrix((np.exp(0.5 * (q[A.row] + q[A.col]) - q.max()), (A.row, A.col)), shape=(n, n))
@@ -205,6 +219,33 @@ def decimate_for_hierarchy(V: np.ndarray, F: np.ndarray, target_vertices: int) -
     return Vc, Fc
 
 
+def _closest_point_barycentric(V, Vc, Fc):
+    """Closest point of each fine vertex on the coarse surface, as a coarse face and barycentric
+    coordinates in it (clipped to the triangle, NaN of degenerate faces replaced by thirds).
+
+    Returns
+    -------
+    T : (n, 3) int64
+        Corners of the coarse face holding each closest point.
+    B : (n, 3) float64
+        Barycentric coordinates (rows sum to 1).
+    """
+    import igl
+
+    _, face, P = igl.point_mesh_squared_distance(V, Vc, Fc)
+    T = Fc[np.asarray(face, dtype=np.int64)]
+    B = igl.barycentric_coordinates(P, Vc[T[:, 0]], Vc[T[:, 1]], Vc[T[:, 2]])
+    B = np.clip(np.nan_to_num(B, nan=1.0 / 3.0), 0.0, 1.0)
+    B /= B.sum(axis=1, keepdims=True)
+    return T, B
+
+
+def _barycentric_sphere(T, B, Sc):
+    """Unit vectors of the points with barycentric coordinates ``B`` in the spherical triangles ``T``."""
+    S = np.einsum("ij,ijk->ik", B, Sc[T])
+    return S / np.linalg.norm(S, axis=1, keepdims=True)
+
+
 def prolong_to_fine(V: np.ndarray, Vc: np.ndarray, Fc: np.ndarray, Sc: np.ndarray,
                     F: np.ndarray | None = None, *, anchored: bool = False) -> np.ndarray:
     """Place fine vertices on the sphere through their closest point on the coarse surface.
@@ -227,16 +268,7 @@ def prolong_to_fine(V: np.ndarray, Vc: np.ndarray, Fc: np.ndarray, Sc: np.ndarra
     (n, 3) float64
         Unit vectors.
     """
-    import igl
-
-    _, face, P = igl.point_mesh_squared_distance(V, Vc, Fc)
-    face = np.asarray(face, dtype=np.int64)
-    T = Fc[face]
-    B = igl.barycentric_coordinates(P, Vc[T[:, 0]], Vc[T[:, 1]], Vc[T[:, 2]])
-    B = np.clip(np.nan_to_num(B, nan=1.0 / 3.0), 0.0, 1.0)
-    B /= B.sum(axis=1, keepdims=True)
-    S = np.einsum("ij,ijk->ik", B, Sc[T])
-    S /= np.linalg.norm(S, axis=1, keepdims=True)
+    S = _barycentric_sphere(*_closest_point_barycentric(V, Vc, Fc), Sc)
     if not anchored:
         return S
     # anchored Tutte refinement: the fine vertex nearest to each coarse vertex takes that coarse

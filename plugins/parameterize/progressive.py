@@ -9,6 +9,9 @@ small base mesh); each finer level is then "split back": its vertices
 are placed by their local parameterization over the coarser level (closest point, barycentric
 coordinates in the coarse face, mapped by the coarse spherical triangle), folded triangles are
 relaxed locally, and the density-equalizing flow runs on the levels small enough to be cheap.
+On the full mesh the prolonged map with its few scattered folds repaired by scale-preserving
+relaxation (``length_power=2`` of :func:`~.conformal.spherical_untangle`) is a second candidate;
+the one with fewer folds, then less low-density area, is returned (horse: 9.2 % -> 3.7 %).
 """
 
 from __future__ import annotations
@@ -17,16 +20,17 @@ import numpy as np
 
 from .area import equalize_area, reweighted_tutte
 from .conformal import (
+    _barycentric_sphere,
+    _closest_point_barycentric,
     cmcf_flow,
     decimate_for_hierarchy,
     normalize_surface,
     outward_faces,
-    prolong_to_fine,
     spherical_untangle,
     surface_face_areas,
     uniform_adjacency,
 )
-from .diagnostics import count_flipped, orientation_signs
+from .diagnostics import LOW_DENSITY_THRESHOLD, count_flipped, face_densities, orientation_signs
 from .moebius import moebius_center
 
 __all__ = ["progressive_sphere", "spherical_tutte"]
@@ -74,16 +78,10 @@ def _correct(S, F, V, area_method, outer, inner, area_iterations, area_max_verti
     return spherical_untangle(S, F, vertex_log_weights=q), q
 
 
-def _prolong_field(Vf, Vc, Fc, g):
-    """Barycentric interpolation of a coarse vertex field at the closest points of ``Vf``."""
-    import igl
-
-    _, face, P = igl.point_mesh_squared_distance(Vf, Vc, Fc)
-    T = Fc[np.asarray(face, dtype=np.int64)]
-    B = igl.barycentric_coordinates(P, Vc[T[:, 0]], Vc[T[:, 1]], Vc[T[:, 2]])
-    B = np.clip(np.nan_to_num(B, nan=1.0 / 3.0), 0.0, 1.0)
-    B /= B.sum(axis=1, keepdims=True)
-    return (B * g[T]).sum(axis=1)
+def _quality_key(V, F, S):
+    """Sort key of a candidate map: folded faces first, then the low-density surface fraction."""
+    density, frac = face_densities(V, F, S)
+    return count_flipped(S, F), float(frac[density < LOW_DENSITY_THRESHOLD].sum())
 
 
 def progressive_sphere(
@@ -102,6 +100,7 @@ def progressive_sphere(
     level_inner: int = 5,
     cmcf_steps: int = 10,
     cmcf_time_step: float = 2.0,
+    finest_length_power: float = 2.0,
 ) -> np.ndarray:
     """Bijective spherical map by progressive coarse-to-fine embedding.
 
@@ -130,6 +129,11 @@ def progressive_sphere(
     base_method : {"tutte", "cmcf"}
         How the base mesh is embedded ("tutte": spherical Tutte relaxation, curvature flow only if
         that stalls folded; "cmcf": conformalized mean curvature flow + Möbius centring).
+    finest_length_power : float
+        On the full mesh, also try the prolonged map with its folds repaired by
+        :func:`~.conformal.spherical_untangle` with this ``length_power`` (no local area
+        correction) and keep it when it has fewer folded faces or, as many, less low-density area
+        (:func:`_quality_key`). ``0`` disables the candidate.
 
     Returns
     -------
@@ -169,8 +173,19 @@ def progressive_sphere(
     S = spherical_untangle(S, Fb)
     S, q = _correct(S, Fb, Vb, area_method, base_outer, base_inner, area_iterations, area_max_vertices)
     for (Vf, Ff), (Vc, Fc) in zip(levels[-2::-1], levels[:0:-1]):
-        S = prolong_to_fine(Vf, Vc, Fc, S, Ff)
-        q = None if q is None else _prolong_field(Vf, Vc, Fc, q)
-        S = spherical_untangle(S, Ff, max_fraction=0.05)
+        T, B = _closest_point_barycentric(Vf, Vc, Fc)  # = prolong_to_fine, sharing the query with q
+        S_fine = _barycentric_sphere(T, B, S)
+        q = None if q is None else (B * q[T]).sum(axis=1)
+        S = spherical_untangle(S_fine, Ff, max_fraction=0.05)
         S, q = _correct(S, Ff, Vf, area_method, level_outer, level_inner, area_iterations, area_max_vertices, q)
+        if Vf is levels[0][0] and finest_length_power:
+            # Second candidate on the full mesh: keep the prolonged map (it inherits the coarse area
+            # correction) and repair its scattered folds with scale-preserving relaxation only. On
+            # meshes with extreme compression (the horse's legs) the local correction above folds
+            # hundreds of triangles and untangling them spreads the starved regions; there this
+            # candidate is much better, elsewhere the corrected map is kept.
+            S_kept = spherical_untangle(S_fine, Ff, rings=0, max_fraction=0.05,
+                                        length_power=finest_length_power)
+            if _quality_key(Vf, Ff, S_kept) < _quality_key(Vf, Ff, S):
+                S = S_kept
     return S
