@@ -47,6 +47,7 @@ from flow.runner import (
     SinkSet,
     iterate_source,
     key_str,
+    single_threaded_kernels,
 )
 
 __all__ = ["DaskExecutor", "default_registry"]
@@ -106,7 +107,8 @@ def _process_on_worker(run_id: str, payload: bytes, key, value, source_id):
     Returns ``(stats, failures, sink_calls, collected, setup, seconds)``; ``setup`` is
     ``(constant_stats, constant_failures)`` from the first task this worker ran for the run, else None.
     """
-    run = _worker_run(run_id, payload)
+    with single_threaded_kernels():
+        run = _worker_run(run_id, payload)
     with run.lock:
         setup = None
         if not run.setup_reported:
@@ -115,7 +117,8 @@ def _process_on_worker(run_id: str, payload: bytes, key, value, source_id):
         if key is None:
             return {}, [], [], {}, setup, 0.0
         t0 = time.perf_counter()
-        stats, failures, sink_calls, collected = run.processor.process(key, value, source_id)
+        with single_threaded_kernels():
+            stats, failures, sink_calls, collected = run.processor.process(key, value, source_id)
         return stats, failures, sink_calls, collected, setup, time.perf_counter() - t0
 
 

@@ -21,6 +21,7 @@ the very same code on workers; sinks always run where the run started.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import inspect
 import time
@@ -158,6 +159,23 @@ class RunResult:
         lines = ["  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))) for r in rows]
         lines.insert(1, "  ".join("-" * w for w in widths))
         return "\n".join(lines)
+
+
+@contextlib.contextmanager
+def single_threaded_kernels():
+    """Run numerical kernels (BLAS, OpenMP) on one thread while a pipeline runs.
+
+    Multi-threaded BLAS sums in an order that depends on the thread count, so results would differ
+    in the last bits between machines, executors (Dask workers run one BLAS thread) and settings;
+    pinning one thread makes every run byte-identical. Needs ``threadpoolctl`` (a dependency).
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - declared dependency
+        yield
+        return
+    with threadpool_limits(limits=1):
+        yield
 
 
 def describe_value(value: Any) -> str:
@@ -447,6 +465,11 @@ class LocalExecutor:
 
     def run(self, graph: Graph, registry: StageRegistry, settings: RunSettings, *, progress=None,
             on_item=None, source_items: Iterable | None = None) -> RunResult:
+        with single_threaded_kernels():
+            return self._run(graph, registry, settings, progress=progress, on_item=on_item,
+                             source_items=source_items)
+
+    def _run(self, graph, registry, settings, *, progress, on_item, source_items) -> RunResult:
         from flow.progress import NullProgress
 
         progress = progress or NullProgress()
