@@ -118,6 +118,10 @@ def cmd_inspect(args, plugins) -> int:
         print(f"  spherical map ({p['method']}): {p['flipped']} flipped triangles, {100 * p['low_density_area']:.1f} % "
               f"of the area under 1/16 of the mean sample density, {p['seconds']:.2f} s")
         print(f"  sampling level: {report['sampling_level']}")
+        cap = report.get("capacity")
+        if cap:
+            print(f"  capacity at RMS {cap['target_rms']:g} of the diagonal: {cap['payload_bits']} payload bits "
+                  f"with error correction, {cap['payload_bits_without_ecc']} without")
     if report.get("warning"):
         print(f"  warning: {report['warning']}")
     if report.get("problem"):

@@ -97,6 +97,7 @@ def test_inspect_pipeline(tmp_path):
     result, _ = run_pipeline("inspect", overrides={"input": "synthetic:4"}, out=tmp_path / "i", collect=("inspect",))
     report = next(iter(result.outputs["inspect"].values()))
     assert report["ok"] and report["genus"] == 0 and report["parameterization"]["flipped"] == 0
+    assert report["capacity"]["payload_bits"] > 0 and report["capacity"]["payload_bits_without_ecc"] > 0
 
 
 @pytest.mark.slow

@@ -19,11 +19,13 @@ def inspect(
     *,
     parameterizer: Literal["cmcf", "progressive", "radial"] = "cmcf",
     fill_holes_max: int = 200,
+    target_rms: float = 3e-4,
     context: StageContext,
 ) -> dict:
     """Topology of the input, the repairs preparation makes, the spherical map's diagnostics
-    (``flipped``, ``low_density_area``, ``seconds``) and the sampling level; problems that stop
-    marking are reported under ``problem`` (with the fix to try), not raised."""
+    (``flipped``, ``low_density_area``, ``seconds``), the sampling level and the payload capacity
+    at the distortion budget ``target_rms``; problems that stop marking are reported under
+    ``problem`` (with the fix to try), not raised."""
     t0 = time.perf_counter()
     topo = topology_report(mesh.V, mesh.F)
     out = {
@@ -66,6 +68,23 @@ def inspect(
                                "low_density_area": float(d["low_density_area"]),
                                "area_distortion": float(d["area_distortion"]), "seconds": float(d["seconds"])}
     out["sampling_level"] = choose_level(prepared.mesh.n_vertices)
+    out["capacity"] = _capacity(sphere, target_rms)
     out["ok"] = bool(sphere.bijective or method == "radial")
     out["seconds"] = time.perf_counter() - t0
     return out
+
+
+def _capacity(sphere, target_rms: float) -> dict:
+    """Payload bits the default embedder carries on this mesh (with and without error correction)."""
+    from plugins.sample.sampling import sample_surface
+    from plugins.watermark.channel import Channel
+    from plugins.watermark.embed import EmbedSettings, capacity
+    from plugins.watermark.spread import plan_carriers
+    from plugins.wavelet import spherical_wavelet
+
+    sampling = sample_surface(sphere.mesh.V, sphere.mesh.F, sphere.S, name=sphere.mesh.name)
+    transform = spherical_wavelet("butterfly-lifting", sampling.hierarchy, 3)
+    settings = EmbedSettings(target_rms=target_rms)
+    cap = capacity(plan_carriers(transform, Channel.from_sampling(sampling), min_gain=settings.min_gain), settings)
+    return {"payload_bits": cap["payload_bits_coded"], "payload_bits_without_ecc": cap["payload_bits_uncoded"],
+            "carriers": cap["carriers"], "target_rms": target_rms}
