@@ -59,7 +59,18 @@ class _LineList(list):
 
 
 class _Loader(yaml.SafeLoader):
-    """Safe loader that remembers the line of every mapping key and rejects duplicate keys."""
+    """Safe loader that remembers the line of every mapping key and rejects duplicate keys.
+
+    Anchors and aliases are refused: a pipeline needs none, and nested aliases expand
+    exponentially (the "billion laughs" document).
+    """
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise yaml.composer.ComposerError(
+                None, None, "anchors and aliases (*name) are not allowed in pipelines", event.start_mark)
+        return super().compose_node(parent, index)
 
 
 def _construct_mapping(loader: _Loader, node: yaml.MappingNode, deep: bool = False):
@@ -304,6 +315,11 @@ def load_pipeline(
             problem(lines.get(key), None, f"unknown key {key!r}{did_you_mean(key, TOP_KEYS)}; allowed: {', '.join(TOP_KEYS)}")
 
     name = doc.get("pipeline") or Path(fname).stem
+    if not isinstance(name, str):
+        problem(lines.get("pipeline"), None, f"pipeline (the name) must be a string, got {type(name).__name__}")
+        name = Path(fname).stem
+    if not isinstance(doc.get("description") or "", str):
+        problem(lines.get("description"), None, "description must be a string")
     secrets = doc.get("secrets") or []
     if not isinstance(secrets, list) or not all(isinstance(x, str) for x in secrets):
         problem(lines.get("secrets"), None, "secrets must be a list of param names")
@@ -525,6 +541,6 @@ def load_pipeline(
             }
     order, _ = build_order({n: {r.node for refs in node.inputs.values() for r in refs} for n, node in nodes.items()})
     return Graph(
-        name=str(name), description=str(doc.get("description") or ""), file=fname, seed=int(seed),
+        name=str(name), description=doc.get("description") or "", file=fname, seed=int(seed),
         params=params, nodes=nodes, order=order, secrets=tuple(secrets),
     )

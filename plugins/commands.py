@@ -47,6 +47,10 @@ def cmd_embed(args, plugins) -> int:
     record = Path(args.record) if args.record else out.with_suffix(".mmrec")
     if record.resolve() == inp.resolve():
         raise ValueError("refusing to overwrite the input with the record")
+    if not args.force:
+        for p in (out, record):
+            if p.exists():
+                raise FileExistsError(f"{str(p)!r} exists; use --force to replace it")
     params = parse_overrides(args.set)
     marked = api.embed(inp, key=_key(args), message=args.message, image=args.image, bits=args.bits, output=out,
                        record=record, target_rms=args.target_rms, ecc=args.ecc, force=args.force, params=params)
@@ -88,9 +92,9 @@ def cmd_extract(args, plugins) -> int:
         verdict = "DETECTED" if found.detected else "not detected"
         print(f"{verdict}: p = {found.p_value:.3g} (log10 p = {found.log10_p:.1f}; threshold {found.threshold:g}); "
               f"registration {s['registration'].get('kind')} residual {s['registration'].get('residual_rel', 0):.2e}")
-        if found.message is not None:
+        if found.detected and found.message is not None:
             print(f"message: {found.message}")
-        elif found.payload is not None and found.payload.kind == "bits":
+        elif found.detected and found.payload is not None and found.payload.kind == "bits":
             print(f"bits: {s['bits']}")
         if found.crc_ok is not None:
             print(f"error correction: {'CRC ok' if found.crc_ok else 'CRC FAILED: payload unreliable'}")

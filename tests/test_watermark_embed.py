@@ -118,7 +118,7 @@ def test_over_capacity_payload_is_refused_with_numbers(shape):
     with pytest.raises(CapacityExceeded) as info:
         api.embed(shape, key=KEY, bits=bits)
     msg = str(info.value)
-    assert "40000 bits" in msg and "carries" in msg
+    assert "40000 bits" in msg and "capacity" in msg and "carries" in msg
 
 
 def test_image_payload_round_trip(shape, tmp_path):

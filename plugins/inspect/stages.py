@@ -11,6 +11,9 @@ from plugins.parameterize import stages as P
 from plugins.prepare import stages as prep
 from plugins.prepare.topology import topology_report
 from plugins.sample.sampling import choose_level
+from plugins.sample.stages import MIN_LEVEL
+
+MIN_PAYLOAD_BITS = 16
 
 
 @stage("mesh.inspect", "default")
@@ -67,8 +70,18 @@ def inspect(
     out["parameterization"] = {"method": method, "bijective": sphere.bijective, "flipped": int(d["flipped"]),
                                "low_density_area": float(d["low_density_area"]),
                                "area_distortion": float(d["area_distortion"]), "seconds": float(d["seconds"])}
-    out["sampling_level"] = choose_level(prepared.mesh.n_vertices)
-    out["capacity"] = _capacity(sphere, target_rms)
+    out["sampling_level"] = max(choose_level(prepared.mesh.n_vertices), MIN_LEVEL)
+    try:
+        out["capacity"] = _capacity(sphere, target_rms)
+    except ValueError as exc:
+        out.update(problem=str(exc), stage="watermark.embed", seconds=time.perf_counter() - t0)
+        return out
+    if out["capacity"]["payload_bits_without_ecc"] < MIN_PAYLOAD_BITS:
+        out.update(problem=f"too small to carry a watermark: this mesh ({prepared.mesh.n_vertices} vertices) carries "
+                           f"{out['capacity']['payload_bits_without_ecc']} bits; meshmark needs a mesh that carries "
+                           f"at least {MIN_PAYLOAD_BITS} (a few hundred vertices)",
+                   stage="watermark.embed", seconds=time.perf_counter() - t0)
+        return out
     out["ok"] = bool(sphere.bijective or method == "radial")
     out["seconds"] = time.perf_counter() - t0
     return out
@@ -82,7 +95,8 @@ def _capacity(sphere, target_rms: float) -> dict:
     from plugins.watermark.spread import plan_carriers
     from plugins.wavelet import spherical_wavelet
 
-    sampling = sample_surface(sphere.mesh.V, sphere.mesh.F, sphere.S, name=sphere.mesh.name)
+    level = max(choose_level(sphere.mesh.V.shape[0]), MIN_LEVEL)
+    sampling = sample_surface(sphere.mesh.V, sphere.mesh.F, sphere.S, level=level, name=sphere.mesh.name)
     transform = spherical_wavelet("butterfly-lifting", sampling.hierarchy, 3)
     settings = EmbedSettings(target_rms=target_rms)
     cap = capacity(plan_carriers(transform, Channel.from_sampling(sampling), min_gain=settings.min_gain), settings)

@@ -88,8 +88,12 @@ def read_meshes(*, paths: list[str], context: StageContext) -> Iterator[Emit]:
     for entry in builtin.values():
         level = _synthetic_level(entry, context)
         V, F = synthetic_shape(level=level)
-        used.add("synthetic")
-        yield Emit(Mesh(V, F, name="synthetic", meta={"format": "synthetic", "level": level}), key="synthetic")
+        key, i = "synthetic", 1
+        while key in used:  # several built-in shapes (synthetic:4, synthetic:5): distinct lineage keys
+            i += 1
+            key = f"synthetic-{i}"
+        used.add(key)
+        yield Emit(Mesh(V, F, name="synthetic", meta={"format": "synthetic", "level": level}), key=key)
     for f in files:
         stem = f.stem
         key, i = stem, 1

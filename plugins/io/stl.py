@@ -151,7 +151,8 @@ def write_stl(fh, V: np.ndarray, F: np.ndarray, *, binary: bool = True) -> None:
     """Write STL: binary float32 (default) or ASCII (vertices as float64 shortest repr, normals to 9 digits)."""
     m = F.shape[0]
     if binary:
-        V32 = V.astype(np.float32)
+        with np.errstate(over="ignore"):  # out-of-range values become inf and are refused just below
+            V32 = V.astype(np.float32)
         if not np.isfinite(V32).all():
             raise ValueError("V has coordinates beyond the float32 range of binary STL (|x| > 3.4e38)")
         rec = np.zeros(m, dtype=_RECORD)

@@ -348,7 +348,9 @@ def _duplicate_groups(V, tolerance, scale=None) -> tuple[np.ndarray, int]:
 def degenerate_face_mask(V: np.ndarray, F: np.ndarray, tolerance: float = 1e-12) -> np.ndarray:
     """Faces with a repeated vertex index or (numerically) zero area.
 
-    Zero area means ``|(b - a) x (c - a)| <= (tolerance * diagonal) ** 2``.
+    Zero area means ``|(b - a) x (c - a)| <= (tolerance * diagonal) ** 2``, or below the float64 rounding
+    error of that cross product (``16 eps |b - a| |c - a|``): corners that are collinear up to rounding (a
+    face on an edge's float midpoint) have a tiny non-zero computed area.
 
     Returns
     -------
@@ -357,7 +359,8 @@ def degenerate_face_mask(V: np.ndarray, F: np.ndarray, tolerance: float = 1e-12)
     repeated = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     twice_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    return repeated | (twice_area <= (tolerance * bounding_box_diagonal(V)) ** 2)
+    rounding = 16 * np.finfo(np.float64).eps * np.linalg.norm(b - a, axis=1) * np.linalg.norm(c - a, axis=1)
+    return repeated | (twice_area <= np.maximum((tolerance * bounding_box_diagonal(V)) ** 2, rounding))
 
 
 def duplicate_face_mask(F: np.ndarray) -> np.ndarray:

@@ -580,6 +580,19 @@ def align(
         i = int(np.argmin(sim_scores))
         chosen = (starts[i][0], starts[i][2], np.zeros(3), float(sim_scores[i]), 1.0)
 
+    # the identity (the suspect was not moved) is tried too, and preferred on a tie: on shapes with
+    # a continuous symmetry (a torus, a body of revolution) every rotation about the axis fits
+    # equally well, and only the identity keeps the mark's samples where they were
+    L_id = (r_s / r_r) * np.eye(3)
+    t_id = (mu_s - mu_r) / r_r
+    L_i, t_i, mse_i, its, _ = _icp(coarse, target, L_id, t_id, model="similarity", trim=trim,
+                                   iterations=max(5, max_iterations // 2), level="coarse", tol=1e-7, scale_anchor=1.0)
+    total_iterations += its
+    if _valid(L_i, allow_mirror, 1.0):
+        mse_i = _plane_mse(coarse, target, L_i, t_i, trim)
+        if mse_i <= 1.05 * chosen[3] + 1e-18:
+            chosen_model, chosen = "similarity", ("identity", L_i, t_i, mse_i, 1.0)
+
     label, L, t, _, g0 = chosen
     # final polish on more points: KD-tree point-to-plane, then a few steps with exact closest points
     L, t, _, its, _ = _icp(

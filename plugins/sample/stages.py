@@ -6,7 +6,15 @@ from typing import Literal
 
 from flow import stage
 from plugins.mesh import Mesh
-from plugins.sample.sampling import SampledSignal, SphericalSampling, resample_mesh, sample_surface
+from plugins.sample.sampling import (
+    SampledSignal,
+    SphericalSampling,
+    choose_level,
+    resample_mesh,
+    sample_surface,
+)
+
+MIN_LEVEL = 4
 
 
 @stage("sample.sphere", "regular")
@@ -20,9 +28,11 @@ def sample(
 
     ``sphere`` is the parameterizer's ``SphericalMesh`` (read duck-typed: ``sphere.mesh.V``,
     ``sphere.mesh.F``, ``sphere.S``). ``level`` defaults to the smallest subdivision with at
-    least as many samples as the mesh has vertices (capped at 8).
+    least as many samples as the mesh has vertices (at least 4, at most 8).
     """
     mesh = sphere.mesh
+    if level is None:  # at least MIN_LEVEL, so a 3-level wavelet transform has bands on tiny meshes
+        level = max(choose_level(mesh.V.shape[0], base), MIN_LEVEL)
     return sample_surface(mesh.V, mesh.F, sphere.S, level=level, base=base, name=getattr(mesh, "name", "mesh"))
 
 

@@ -176,7 +176,8 @@ def embed_spread(sampling: SphericalSampling, transform, payload: Payload, key, 
     except ecc.CapacityError as exc:
         if not settings.force:
             raise CapacityExceeded(
-                f"payload of {payload.n_bits} bits does not fit: this mesh carries {cap['payload_bits_coded']} "
+                f"payload of {payload.n_bits} bits exceeds the capacity of this mesh ({sampling.V.shape[0]} vertices): "
+                f"it carries {cap['payload_bits_coded']} "
                 f"payload bits with error correction or {cap['payload_bits_uncoded']} without "
                 f"({plan.size} carriers, {settings.min_chips} chips per bit); use a smaller payload, "
                 f"--ecc none, or force"

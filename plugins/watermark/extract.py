@@ -8,6 +8,7 @@ subdivided copies read like the original. Samples with no suspect surface nearby
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 
 import numpy as np
@@ -177,6 +178,22 @@ def decode_reading(reading: Reading, record: WatermarkRecord, key, *, bits_in=No
     return det, bits, crc_ok, soft, code
 
 
+def combined_p_value(det, crc_ok: bool | None, crc_width: int) -> tuple[float, float]:
+    """The detection p-value: the pilot correlation's, times ``2**-crc_width`` when the CRC holds.
+
+    The pilot chips and the payload chips are disjoint with independent keyed signs, so under the
+    null hypothesis (no mark of this key) the pilot statistic and the event "the decoded payload
+    passes its CRC" (chance ``2**-crc_width`` for an unmarked reading) are independent; their joint
+    probability is the product. (For products below ``2**-crc_width`` the reported value may be
+    up to twice optimistic; the default threshold 1e-6 sits there, so its false-alarm rate is
+    at most 2e-6.)
+    """
+    log10_p = float(det.log10_p)
+    if crc_ok and crc_width:
+        log10_p -= crc_width * math.log10(2.0)
+    return float(10.0 ** log10_p) if log10_p > -300 else 0.0, log10_p
+
+
 def extract_marks(
     V: np.ndarray,
     F: np.ndarray,
@@ -239,6 +256,7 @@ def extract_marks(
         channel_ber = float(np.mean((soft < 0).astype(np.uint8) != code.encode(bits_in)))
     payload = Payload.from_decoded(record.header["payload"], bits)
     registration["host_smoothing_steps"] = reading.host_steps
-    return Extraction(True, bool(det.p_value < threshold), float(det.p_value), float(det.log10_p), float(det.z),
+    p_value, log10_p = combined_p_value(det, crc_ok, int(code.crc_width))
+    return Extraction(True, bool(p_value < threshold), p_value, log10_p, float(det.z),
                       bits.astype(np.int8), payload, crc_ok, registration, reading.erased_fraction,
                       time.perf_counter() - t0, "", bits_in, channel_ber, threshold)

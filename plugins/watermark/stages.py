@@ -98,7 +98,40 @@ def _marked(prepared: Prepared, disp: np.ndarray, record: E.WatermarkRecord, pl:
     return E.Marked(mesh, record, pl, report, lifted)
 
 
-def _embed(embedder, coefficients, prepared, spec: PayloadSpec, key: str, settings: E.EmbedSettings) -> E.Marked:
+class EmbedVerificationError(ValueError):
+    """The embedder could not read its own mark back from the unattacked marked mesh."""
+
+
+VERIFY_MAX_P = 1e-3
+
+
+def _verify(marked: E.Marked, key: str) -> dict:
+    """Read the mark back from the marked mesh itself (no attack); refuse a mark that is not there.
+
+    A mesh can take the displacement and still not carry the mark (a non-bijective map folding the
+    samples, a mesh far coarser than the sampling): embedding says so instead of returning a
+    marked mesh nobody could verify. Refused: p above ``VERIFY_MAX_P``, a failed CRC, or (no error
+    correction) more than 10 % wrong bits. A mark weaker than the default detection threshold is
+    accepted with ``weak`` set (the stage warns).
+    """
+    from plugins.watermark.extract import extract_marks
+
+    found = extract_marks(marked.mesh.V, marked.mesh.F, marked.record, key, bits_in=marked.payload.bits,
+                          host_search=False)
+    errors = int(np.sum(found.bits_out != np.asarray(marked.payload.bits).astype(np.int8)))
+    coded = marked.record.header["code"]["kind"] != "none"
+    if found.p_value > VERIFY_MAX_P or (coded and not found.crc_ok) or errors > 0.1 * marked.payload.n_bits:
+        raise EmbedVerificationError(
+            f"the mark does not read back from the marked mesh itself (p = {found.p_value:.2g}, "
+            f"{errors} of {marked.payload.n_bits} bits wrong): this mesh cannot carry this payload at "
+            f"target_rms {marked.record.header['target_rms']:g}; try a smaller payload, a larger "
+            "target_rms, or a bijective parameterizer (nothing was written)"
+        )
+    return {"p_value": found.p_value, "log10_p": found.log10_p, "bit_errors": errors, "weak": not found.detected}
+
+
+def _embed(embedder, coefficients, prepared, spec: PayloadSpec, key: str, settings: E.EmbedSettings,
+           verify: bool = True) -> E.Marked:
     sampling, transform = coefficients.sampling, coefficients.transform
     if spec.kind == "logo":
         from plugins.watermark import spread
@@ -110,7 +143,18 @@ def _embed(embedder, coefficients, prepared, spec: PayloadSpec, key: str, settin
     else:
         pl = spec.resolve(0)
     disp, record, report = embedder(sampling, transform, pl, key, settings)
-    return _marked(prepared, disp, record, pl, report)
+    marked = _marked(prepared, disp, record, pl, report)
+    if verify:
+        marked.report["verified"] = _verify(marked, key)
+    return marked
+
+
+def _warn_weak(marked: E.Marked, context: StageContext) -> E.Marked:
+    v = marked.report.get("verified")
+    if v and v["weak"]:
+        context.warn(f"{marked.mesh.name}: the mark reads back with p = {v['p_value']:.2g} only, above the default "
+                     "detection threshold 1e-06: extraction may not detect it (a larger mesh or target_rms helps)")
+    return marked
 
 
 @stage("watermark.embed", "spread")
@@ -126,6 +170,8 @@ def embed_spread(
     min_gain: float = 0.05,
     min_chips: int = 8,
     force: bool = False,
+    verify: bool = True,
+    context: StageContext,
 ) -> E.Marked:
     """Keyed spread-spectrum mark in the transform's bands, along the surface normals.
 
@@ -133,10 +179,12 @@ def embed_spread(
     keyed interleaving and spreading over the bands whose round-trip gain is at least
     ``min_gain``, a keyed pilot for detection; strength set so the area-weighted RMS displacement
     is ``target_rms`` × the bounding-box diagonal. Output: the input mesh (its own vertex order
-    and connectivity) with moved vertices, and the record extraction needs.
+    and connectivity) with moved vertices, and the record extraction needs. With ``verify`` the
+    mark is read back from the marked mesh before anything is written, and a mesh that cannot
+    carry it is refused.
     """
-    return _embed(E.embed_spread, coefficients, prepared, payload, key,
-                  _settings(target_rms, ecc, pilot_fraction, min_gain, min_chips, force))
+    return _warn_weak(_embed(E.embed_spread, coefficients, prepared, payload, key,
+                             _settings(target_rms, ecc, pilot_fraction, min_gain, min_chips, force), verify), context)
 
 
 @stage("watermark.embed", "paper")

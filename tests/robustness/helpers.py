@@ -78,3 +78,11 @@ def grid(n: int = 60):
 
 TETRA_V = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], dtype=float)
 TETRA_F = np.array([[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]], dtype=np.int64)
+
+
+def cli_parallel(*calls: tuple, workers: int = 2, timeout: float = 300) -> list[subprocess.CompletedProcess]:
+    """Run several ``meshmark`` commands at once (the machine has 2 cores); results in call order."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(lambda args: cli(*args, timeout=timeout), calls))

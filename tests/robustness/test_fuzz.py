@@ -8,8 +8,11 @@ a tampered record must never decode silently.
 
 from __future__ import annotations
 
+import atexit
 import hashlib
+import os
 import re
+import shutil
 import tempfile
 import zlib
 from pathlib import Path
@@ -24,59 +27,65 @@ from tests.robustness.helpers import ROOT, TETRA_F, TETRA_V, obj_bytes
 
 pytestmark = pytest.mark.slow
 
-N = 10_000
+# 10,000 cases per target (CI); MESHMARK_FUZZ_EXAMPLES=500 for a quick local run
+N = int(os.environ.get("MESHMARK_FUZZ_EXAMPLES", "10000"))
 FUZZ = settings(max_examples=N, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                        HealthCheck.filter_too_much, HealthCheck.large_base_example])
 
 # ------------------------------------------------------------------------------------- mutations
-NUMBERS = st.sampled_from(["0", "-1", "1", "3", "4", "255", "256", "65536", "2147483647", "2147483648",
-                           "4294967295", "4294967296", "9223372036854775807", "99999999999999999999999",
-                           "-9223372036854775809", "1e308", "1e999", "nan", "inf", "-0", "0x10", "3.5", ""])
-TOKENS = st.sampled_from([b" ", b"\n", b"\r\n", b"\t", b"#", b"/", b"//", b"-", b".", b"e", b"\x00", b"\xff",
-                          b"f", b"v", b"vt", b"f 1 2 3\n", b"v 1 2 3\n", b"element", b"property list uchar int x",
-                          b"end_header\n", b"OFF", b"solid", b"facet normal", b"outer loop", b"vertex", b"endloop",
-                          b"{", b"}", b"[", b"]", b":", b"!!python/object/apply:os.system", b"&a", b"*a", b"${",
-                          b"'", b'"', b"\\", b"\xc3\xa9"])
-_POS = st.integers(0, 1 << 20)
-OPS = st.one_of(
-    st.tuples(st.just("flip"), _POS, st.integers(0, 7)),
-    st.tuples(st.just("truncate"), _POS),
-    st.tuples(st.just("insert"), _POS, st.binary(min_size=1, max_size=12)),
-    st.tuples(st.just("token"), _POS, TOKENS),
-    st.tuples(st.just("delete"), _POS, st.integers(1, 40)),
-    st.tuples(st.just("overwrite"), _POS, st.binary(min_size=1, max_size=8)),
-    st.tuples(st.just("number"), _POS, NUMBERS),
-)
+# Hypothesis draws a seed file and a short byte string that encodes up to 4 mutations (cheaper to
+# generate than nested strategies and still shrinkable): bit flips, truncation, insertion of random bytes or
+# of format keywords, deletion, overwritten spans, and a number of the file (a header count, an index, a
+# coordinate) replaced by an extreme value.
+NUMBERS = [b"0", b"-1", b"1", b"3", b"4", b"255", b"256", b"65536", b"2147483647", b"2147483648", b"4294967295",
+           b"4294967296", b"9223372036854775807", b"99999999999999999999999", b"-9223372036854775809", b"1e308",
+           b"1e999", b"nan", b"inf", b"-0", b"0x10", b"3.5", b""]
+TOKENS = [b" ", b"\n", b"\r\n", b"\t", b"#", b"/", b"//", b"-", b".", b"e", b"\x00", b"\xff", b"f", b"v", b"vt",
+          b"f 1 2 3\n", b"v 1 2 3\n", b"element", b"property list uchar int x", b"end_header\n", b"OFF", b"solid",
+          b"facet normal", b"outer loop", b"vertex", b"endloop", b"{", b"}", b"[", b"]", b":",
+          b"!!python/object/apply:os.system", b"&a", b"*a", b"${", b"'", b'"', b"\\", b"\xc3\xa9"]
 _DIGITS = re.compile(rb"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
+KINDS = ("flip", "truncate", "insert", "token", "delete", "overwrite", "number")
 
 
-def mutate(data: bytes, ops) -> bytes:
+def mutate(data: bytes, program: bytes) -> bytes:
+    """Apply the mutations encoded in *program* (4 bytes an operation, plus its operand bytes)."""
     b = bytearray(data)
-    for op in ops:
-        kind, pos = op[0], op[1]
+    i, done = 0, 0
+    while i + 4 <= len(program) and done < 4:
+        op, arg = program[i] % len(KINDS), program[i] >> 3
+        pos = int.from_bytes(program[i + 1:i + 4], "little")
+        extra = program[i + 4:i + 5] or b"\0"
+        i += 4
+        done += 1
         at = pos % (len(b) + 1)
+        kind = KINDS[op]
         if kind == "flip" and b:
-            b[pos % len(b)] ^= 1 << op[2]
+            b[pos % len(b)] ^= 1 << (arg % 8)
         elif kind == "truncate":
             del b[at:]
-        elif kind in ("insert", "token"):
-            b[at:at] = op[2]
+        elif kind in ("insert", "overwrite"):
+            payload = program[i:i + arg % 12 + 1] or b"\xff"
+            i += len(payload)
+            b[at:at + (len(payload) if kind == "overwrite" else 0)] = payload
+        elif kind == "token":
+            b[at:at] = TOKENS[extra[0] % len(TOKENS)]
+            i += 1
         elif kind == "delete":
-            del b[at:at + op[2]]
-        elif kind == "overwrite":
-            b[at:at + len(op[2])] = op[2]
-        elif kind == "number":  # a header count or coordinate replaced by an extreme value
+            del b[at:at + arg + 1]
+        elif kind == "number":
+            i += 1
             found = list(_DIGITS.finditer(bytes(b)))
             if found:
                 m = found[pos % len(found)]
-                b[m.start():m.end()] = op[2].encode()
+                b[m.start():m.end()] = NUMBERS[extra[0] % len(NUMBERS)]
     return bytes(b)
 
 
 def inputs(seeds: list[bytes], text_alphabet: str | None = None):
     """Mutated seeds (most cases) and random bytes / text."""
-    mutated = st.builds(mutate, st.sampled_from(seeds), st.lists(OPS, min_size=1, max_size=4))
+    mutated = st.builds(mutate, st.sampled_from(seeds), st.binary(min_size=4, max_size=40))
     random = [st.binary(max_size=400)]
     if text_alphabet:
         random.append(st.text(alphabet=text_alphabet, max_size=300).map(lambda s: s.encode()))
@@ -125,6 +134,7 @@ STL_ASCII_SEEDS = [_written(".stl", TETRA_V, TETRA_F, binary=False)]
 STL_BINARY_SEEDS = [_written(".stl", TETRA_V, TETRA_F, binary=True), _written(".stl", OCTA_V, OCTA_F)]
 
 _TMP = Path(tempfile.mkdtemp(prefix="meshmark-fuzz-"))
+atexit.register(shutil.rmtree, _TMP, ignore_errors=True)
 
 
 def _check_read(data: bytes, ext: str) -> None:

@@ -1,0 +1,231 @@
+"""Files: inputs are never modified or overwritten, outputs are atomic, an interrupted run leaves a
+run folder of complete files that says what finished."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from plugins.io import read_mesh, write_mesh
+from tests.robustness.helpers import KEY, ROOT, assert_clean_error, cli, sphere
+
+
+def _digest(p: Path) -> str:
+    return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+@pytest.fixture
+def source(tmp_path) -> Path:
+    p = tmp_path / "in.ply"
+    V, F = sphere(3)
+    write_mesh(p, V, F)
+    return p
+
+
+def _no_temporaries(folder: Path) -> None:
+    left = [p for p in folder.rglob("*") if p.name.endswith(".tmp") or p.name.startswith(".")]
+    assert not left, f"temporary files left behind: {left}"
+
+
+def test_embed_output_equal_to_input_is_refused(source, tmp_path):
+    before = _digest(source)
+    for out in (source, tmp_path / "." / source.name, Path(os.path.relpath(source, ROOT))):
+        assert_clean_error(cli("embed", source, "-o", out, "--key", KEY, "--message", "hi", "--force"),
+                           "refusing to overwrite the input", code=2)
+    assert_clean_error(cli("embed", source, "-o", tmp_path / "o.ply", "--record", source, "--key", KEY,
+                           "--message", "hi", "--force"), "refusing to overwrite the input", code=2)
+    link = tmp_path / "link.ply"
+    link.symlink_to(source)
+    assert_clean_error(cli("embed", source, "-o", link, "--key", KEY, "--message", "hi", "--force"),
+                       "refusing", code=2)
+    assert _digest(source) == before
+    _no_temporaries(tmp_path)
+
+
+def test_embed_over_a_hard_link_of_the_input_is_refused_even_with_force(source, tmp_path):
+    before = _digest(source)
+    alias = tmp_path / "alias.ply"
+    os.link(source, alias)
+    proc = cli("embed", source, "-o", alias, "--key", KEY, "--message", "hi", "--force")
+    assert_clean_error(proc, "input", code=2)
+    assert _digest(source) == before
+
+
+def test_embed_never_overwrites_an_existing_output_without_force(source, tmp_path):
+    out = tmp_path / "o.ply"
+    out.write_bytes(b"precious")
+    assert_clean_error(cli("embed", source, "-o", out, "--key", KEY, "--message", "hi"), "exist", code=2)
+    assert out.read_bytes() == b"precious"
+    _no_temporaries(tmp_path)
+
+
+def test_refused_embed_leaves_no_record_behind(source, tmp_path):
+    out = tmp_path / "o.ply"
+    out.write_bytes(b"precious")
+    assert cli("embed", source, "-o", out, "--key", KEY, "--message", "hi").returncode == 2
+    assert not (tmp_path / "o.mmrec").exists()
+
+
+def test_io_write_never_overwrites_the_mesh_input(source, tmp_path):
+    from flow import StageContext
+    from plugins.io.stages import write
+    from plugins.mesh import Mesh
+
+    V, F, _ = read_mesh(source)
+    mesh = Mesh(V + 1.0, F, name="in", path=str(source))
+    before = _digest(source)
+    ctx = StageContext(node="write", run_dir=tmp_path, force=True)
+    with pytest.raises(FileExistsError, match="input of this run"):
+        write(mesh, path="{name}.ply", context=ctx)
+    assert _digest(source) == before
+    _no_temporaries(tmp_path)
+    # and never outside the run folder, even when asked
+    with pytest.raises(PermissionError, match="run folder"):
+        write(mesh, path=str(tmp_path.parent / "elsewhere.ply"), context=ctx)
+
+
+def test_pipeline_writing_an_existing_file_needs_force(source, tmp_path):
+    out = tmp_path / "run"
+    args = ("run", "embed", "--set", f"key={KEY}", "--set", f"input={source}", "--set", "message=hi", "--out", out)
+    assert cli(*args).returncode == 0
+    marked = out / "in-marked.ply"
+    first = _digest(marked)
+    again = cli(*args)
+    assert_clean_error(again, "exists", "force")
+    assert _digest(marked) == first
+    assert json.loads((out / "manifest.json").read_text())["status"] == "failed"
+    assert cli(*args, "--force").returncode == 0
+    _no_temporaries(out)
+
+
+def test_failed_writes_leave_no_partial_or_temporary_file(tmp_path):
+    from plugins.compress.mmz import compress_file
+    from plugins.watermark.record import write_record
+
+    V, F = sphere(2)
+    with pytest.raises(ValueError, match="float32"):
+        write_mesh(tmp_path / "huge.stl", V * 1e39, F)  # fails while writing
+    assert not (tmp_path / "huge.stl").exists()
+    with pytest.raises(ValueError):
+        write_record(tmp_path / "r.mmrec", {"x": float("nan")}, {"a": np.zeros(3)}, KEY)
+    with pytest.raises(ValueError):
+        write_record(tmp_path / "r.mmrec", {}, {"a": np.array(["text"])}, KEY)
+    (tmp_path / "bad.obj").write_bytes(b"v 0 0 0\n")
+    with pytest.raises(ValueError):
+        compress_file(tmp_path / "bad.obj", tmp_path / "bad.mmz")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.obj"]
+
+
+def test_failed_embed_leaves_nothing(tmp_path):
+    bad = tmp_path / "bad.obj"
+    bad.write_bytes(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    assert_clean_error(cli("embed", bad, "-o", out_dir / "o.ply", "--key", KEY, "--message", "hi"), code=2)
+    assert list(out_dir.iterdir()) == []
+
+
+def _check_complete(folder: Path) -> list[str]:
+    """Every file in the run folder parses completely; returns their names."""
+    names = []
+    for p in sorted(folder.rglob("*")):
+        if p.is_dir():
+            continue
+        names.append(str(p.relative_to(folder)))
+        if p.suffix == ".json":
+            json.loads(p.read_text())
+        elif p.suffix == ".jsonl":
+            for line in p.read_text().splitlines():
+                json.loads(line)
+        elif p.suffix in (".yaml", ".yml"):
+            yaml.safe_load(p.read_text())
+        elif p.suffix in (".ply", ".obj", ".off", ".stl"):
+            read_mesh(p)
+        elif p.suffix == ".mmrec":
+            from plugins.watermark.record import read_record
+
+            read_record(p)
+        elif p.suffix == ".png":
+            assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.read_bytes()[-8:-4] == b"IEND"
+    return names
+
+
+@pytest.mark.slow
+def test_interrupted_run_leaves_complete_files_and_says_what_finished(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "flow.cli", "run", "paper", "--set", "models=[synthetic:5]",
+                             "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not (out / "manifest.json").exists() and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        time.sleep(2.0)  # in the middle of the item
+        assert proc.poll() is None, "the run finished before it could be interrupted; use a larger model"
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode in (130, 1, 2) and proc.returncode != 0, (proc.returncode, stderr[-2000:])
+    assert "Traceback" not in stderr, stderr[-3000:]
+    names = _check_complete(out)
+    assert "manifest.json" in names and "items.jsonl" in names
+    assert not [n for n in names if n.endswith(".tmp") or Path(n).name.startswith(".")], names
+    manifest = json.loads((out / "manifest.json").read_text())
+    finished = [json.loads(x) for x in (out / "items.jsonl").read_text().splitlines()]
+    assert manifest["status"] == "interrupted", manifest["status"]
+    assert manifest["items"] == len(finished)
+    assert "report.md" not in names, "a report was written for an interrupted run"
+
+
+def test_record_write_failing_midway_leaves_nothing(tmp_path, monkeypatch):
+    import plugins.watermark.record as R
+
+    def broken_fsync(fd):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(R.os, "fsync", broken_fsync)
+    with pytest.raises(OSError, match="No space"):
+        R.write_record(tmp_path / "r.mmrec", {"a": 1}, {"x": np.arange(5)}, KEY)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_mesh_write_failing_midway_leaves_nothing(tmp_path):
+    from plugins.io.common import atomic_write
+
+    def write(fh):
+        fh.write(b"half of it")
+        raise OSError(28, "No space left on device")
+
+    with pytest.raises(OSError, match="No space"):
+        atomic_write(tmp_path / "m.ply", write)
+    (tmp_path / "old.ply").write_bytes(b"old")
+    with pytest.raises(OSError):
+        atomic_write(tmp_path / "old.ply", write, force=True)
+    assert (tmp_path / "old.ply").read_bytes() == b"old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old.ply"]
+
+
+def test_two_builtin_shapes_do_not_collide(tmp_path):
+    """Two `synthetic:LEVEL` entries are two items with distinct lineage keys (and files)."""
+    p = tmp_path / "two.yaml"
+    p.write_text("pipeline: two\nnodes:\n"
+                 "  source: {stage: io.read, params: {paths: ['synthetic:2', 'synthetic:3']}}\n"
+                 "  write: {stage: io.write, inputs: {mesh: source}, params: {path: '{key}.ply'}}\n")
+    proc = cli("run", p, "--out", tmp_path / "run")
+    assert proc.returncode == 0, proc.stderr
+    items = [json.loads(x)["item"] for x in (tmp_path / "run" / "items.jsonl").read_text().splitlines()]
+    assert len(set(items)) == 2, items
+    sizes = sorted(len(read_mesh(f)[0]) for f in (tmp_path / "run").glob("*.ply"))
+    assert sizes == [162, 642]
