@@ -26,17 +26,36 @@ import scipy.sparse.linalg as sla
 
 from .diagnostics import orientation_signs
 
-__all__ = ["reweighted_tutte", "equalize_area", "vertex_log_density", "face_log_density"]
+__all__ = ["reweighted_tutte", "equalize_area", "vertex_log_density", "face_log_density", "unique_edges"]
 
 
 def _chordal_areas(S, F):
-    return 0.5 * np.linalg.norm(np.cross(S[F[:, 1]] - S[F[:, 0]], S[F[:, 2]] - S[F[:, 0]]), axis=1)
+    A = S[F[:, 0]]
+    B = S[F[:, 1]] - A
+    C = S[F[:, 2]] - A
+    x = B[:, 1] * C[:, 2] - B[:, 2] * C[:, 1]
+    y = B[:, 2] * C[:, 0] - B[:, 0] * C[:, 2]
+    z = B[:, 0] * C[:, 1] - B[:, 1] * C[:, 0]
+    return 0.5 * np.sqrt(x * x + y * y + z * z)
 
 
 def _star_sum(F, n, values):
-    out = np.zeros(n)
-    np.add.at(out, F.ravel(), np.repeat(values, 3))
-    return out
+    return np.bincount(F.ravel(), weights=np.repeat(values, 3), minlength=n)[:n]
+
+
+def unique_edges(F: np.ndarray, n: int) -> np.ndarray:
+    """Unique undirected edges ``(i < j)`` in lexicographic order, shape ``(e, 2)`` int64.
+
+    Sort-based (a 1-D integer key, sorted once; ``np.unique`` hashes and is several times slower
+    on the full mesh)."""
+    F = np.asarray(F, dtype=np.int64)
+    a = np.r_[F[:, 0], F[:, 1], F[:, 2]]
+    b = np.r_[F[:, 1], F[:, 2], F[:, 0]]
+    key = np.minimum(a, b) * np.int64(n) + np.maximum(a, b)
+    key.sort()
+    if len(key):
+        key = key[np.r_[True, key[1:] != key[:-1]]]
+    return np.stack([key // n, key % n], axis=1)
 
 
 def face_log_density(S: np.ndarray, F: np.ndarray, surface_fraction: np.ndarray) -> np.ndarray:
@@ -190,6 +209,7 @@ def reweighted_tutte(
     center: bool = True,
     vertex_log_weights: np.ndarray | None = None,
     return_weights: bool = False,
+    edges: np.ndarray | None = None,
 ):
     """Area correction by iteratively reweighted spherical Tutte relaxation (the default).
 
@@ -221,6 +241,9 @@ def reweighted_tutte(
         level so a finer level does not restart from uniform, compressing, Tutte weights).
     return_weights : bool
         Also return the per-vertex mean log weight ``q`` (to carry over to a finer level).
+    edges : (e, 2) int64, optional
+        The unique edges of ``F`` as :func:`unique_edges` returns them (computed when omitted;
+        pass them to avoid recomputing on every call).
 
     Returns
     -------
@@ -230,40 +253,47 @@ def reweighted_tutte(
     """
     import scipy.sparse as sp
 
-    from .moebius import moebius_center
+    from .moebius import moebius_center, vertex_weights_from_faces
 
     S = np.array(S, dtype=float, copy=True)
     F = np.asarray(F, dtype=np.int64)
     n = len(S)
     a = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
     a = a / a.sum()
-    # unique undirected edges in lexicographic order (a 1-D integer key: np.unique(axis=0) is slow)
-    ends = np.sort(np.r_[F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=1)
-    key = np.unique(ends[:, 0] * np.int64(n) + ends[:, 1])
-    E = np.stack([key // n, key % n], axis=1)
+    E = unique_edges(F, n) if edges is None else edges
     rows = np.r_[E[:, 0], E[:, 1]]
     cols = np.r_[E[:, 1], E[:, 0]]
+    # the sparsity pattern of W is fixed: build the CSR structure once and refill its values
+    pattern = sp.csr_matrix((np.arange(1, len(rows) + 1, dtype=float), (rows, cols)), shape=(n, n))
+    order = pattern.data.astype(np.int64) - 1  # CSR slot k holds directed edge order[k]
+    W = sp.csr_matrix((np.zeros(len(rows)), pattern.indices, pattern.indptr), shape=(n, n))
+    a_star = np.maximum(_star_sum(F, n, a), 1e-300)
+    flat = F.ravel()
+    log_a = np.log(np.maximum(a, 1e-300))
+    a_vertex = vertex_weights_from_faces(F, n, a)  # the Möbius masses, spread to vertices once
     if vertex_log_weights is None:
         logw = np.zeros(len(E))
     else:
         q0 = np.asarray(vertex_log_weights, dtype=float)
         logw = 0.5 * (q0[E[:, 0]] + q0[E[:, 1]])
     for _ in range(outer):
-        u = vertex_log_density(S, F, a)
+        # = vertex_log_density(S, F, a), with the constant star sums of ``a`` computed once
+        s = _chordal_areas(S, F)
+        lf = a * (log_a - np.log(np.maximum(s / s.sum(), 1e-300)))
+        u = np.bincount(flat, weights=np.repeat(lf, 3), minlength=n)[:n] / a_star
         u -= u.mean()
         logw -= beta * 0.5 * (u[E[:, 0]] + u[E[:, 1]])
         w = np.exp(logw - logw.max())
-        W = sp.csr_matrix((np.r_[w, w], (rows, cols)), shape=(n, n))
+        W.data = np.r_[w, w][order]
         deg = np.asarray(W.sum(axis=1)).ravel()
+        half_inv_deg = (0.5 / deg)[:, None]
         for _ in range(inner):
-            S = 0.5 * S + 0.5 * (W @ S) / deg[:, None]
-            S /= np.linalg.norm(S, axis=1, keepdims=True)
+            S = 0.5 * S + (W @ S) * half_inv_deg
+            S /= np.sqrt(np.einsum("ij,ij->i", S, S))[:, None]
         if center:
-            S = moebius_center(S, F, weights=a, tol=1e-9, max_iterations=5)
+            S = moebius_center(S, F, weights=a_vertex, tol=1e-9, max_iterations=5)
     if not return_weights:
         return S
-    q = np.zeros(n)
-    cnt = np.zeros(n)
-    np.add.at(q, rows, np.r_[logw, logw])
-    np.add.at(cnt, rows, 1.0)
+    q = np.bincount(rows, weights=np.r_[logw, logw], minlength=n)[:n]
+    cnt = np.bincount(rows, minlength=n)[:n].astype(float)
     return S, q / np.maximum(cnt, 1)

@@ -108,7 +108,8 @@ def cmcf_flow(V: np.ndarray, F: np.ndarray, *, steps: int = 10, time_step: float
 def spherical_untangle(S: np.ndarray, F: np.ndarray, *, rings: int = 1, max_rounds: int = 60,
                        min_det: float = 0.0, max_fraction: float = 0.5,
                        vertex_log_weights: np.ndarray | None = None,
-                       length_power: float = 0.0) -> np.ndarray:
+                       length_power: float = 0.0,
+                       adjacency: sp.csr_matrix | None = None) -> np.ndarray:
     """Remove folded triangles of a spherical map by local Tutte relaxation.
 
     Each round frees the vertices of the folded faces and ``rings + round // 3`` rings around them and
@@ -135,6 +136,8 @@ def spherical_untangle(S: np.ndarray, F: np.ndarray, *, rings: int = 1, max_roun
         input map. ``2`` makes the relaxed region keep the local scale of the input (compressed
         regions stay compressed instead of being spread evenly), so repairing the scattered folds
         of a prolonged map does not lose its area correction.
+    adjacency : (n, n) scipy.sparse.csr_matrix, optional
+        :func:`uniform_adjacency` of ``F`` when the caller already has it (not modified).
 
     Returns
     -------
@@ -143,15 +146,17 @@ def spherical_untangle(S: np.ndarray, F: np.ndarray, *, rings: int = 1, max_roun
     """
     S = np.array(S, dtype=float, copy=True)
     S_start = S.copy()
-    n_start = int((orientation_signs(S, F) <= min_det).sum())
+    bad = orientation_signs(S, F) <= min_det
+    n_start = int(bad.sum())
     n = len(S)
     A = None
     for r in range(max_rounds):
-        bad = orientation_signs(S, F) <= min_det
+        if r:
+            bad = orientation_signs(S, F) <= min_det
         if not bad.any():
-            break
+            return S  # nothing folded (any more): cannot be worse than the input
         if A is None:
-            A = uniform_adjacency(F, n)
+            A = uniform_adjacency(F, n) if adjacency is None else adjacency
             if length_power:
                 A = A.tocoo()
                 length = np.linalg.norm(S_start[A.row] - S_start[A.col], axis=1)
@@ -172,16 +177,19 @@ def spherical_untangle(S: np.ndarray, F: np.ndarray, *, rings: int = 1, max_roun
             break  # a global problem: local relaxation cannot fix it (the caller decides)
         fi = np.flatnonzero(free)
         bi = np.flatnonzero(~free)
-        deg = np.asarray(A[fi].sum(axis=1)).ravel()
-        Aff = A[fi][:, fi]
-        Afb = A[fi][:, bi]
+        Afi = A[fi]
+        deg = np.asarray(Afi.sum(axis=1)).ravel()
+        Aff = Afi[:, fi]
+        Afb = Afi[:, bi]
         K = (sp.diags(deg) - Aff).tocsc()
         X = sla.splu(K).solve(np.asarray(Afb @ S[bi]))
         nx = np.linalg.norm(X, axis=1, keepdims=True)
         if not np.isfinite(X).all() or (nx < 1e-12).any():
             break
         S[fi] = X / nx
-    if (orientation_signs(S, F) <= min_det).sum() > n_start:
+    else:
+        bad = orientation_signs(S, F) <= min_det  # after the last round (a break leaves S as checked)
+    if bad.sum() > n_start:
         return S_start  # never hand back a worse map
     return S
 
@@ -204,7 +212,7 @@ def decimate_for_hierarchy(V: np.ndarray, F: np.ndarray, target_vertices: int) -
     for agg in (7.0, 3.0, 1.0) if fast_simplification is not None else ():
         Vc, Fc = fast_simplification.simplify(V, F, 1.0 - target_vertices / n, agg=agg)
         Vc, Fc = np.asarray(Vc, float), np.asarray(Fc, np.int64)
-        used = np.unique(Fc)
+        used = np.flatnonzero(np.bincount(Fc.ravel(), minlength=len(Vc)))  # = np.unique(Fc), no hashing
         if len(used) < len(Vc):
             remap = -np.ones(len(Vc), dtype=np.int64)
             remap[used] = np.arange(len(used))

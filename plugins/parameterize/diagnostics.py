@@ -35,6 +35,16 @@ class TopologyError(ValueError):
     """The mesh is not a closed, manifold, oriented, single-component genus-0 surface."""
 
 
+def _run_counts(key: np.ndarray) -> np.ndarray:
+    """Multiplicity of each distinct value of an integer array (= ``np.unique(key,
+    return_counts=True)[1]``, by one sort instead of hashing)."""
+    if not len(key):
+        return np.zeros(0, dtype=np.int64)
+    k = np.sort(key)
+    starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
+    return np.diff(np.r_[starts, len(k)])
+
+
 def mesh_topology(V: np.ndarray, F: np.ndarray) -> dict:
     """Topological facts of a triangle mesh, computed with vectorized numpy/scipy.
 
@@ -66,11 +76,12 @@ def mesh_topology(V: np.ndarray, F: np.ndarray) -> dict:
     tails = F[:, [1, 2, 0]].ravel()
     und = np.sort(np.stack([heads, tails], 1), axis=1)
     key = und[:, 0] * n + und[:, 1]
-    ukey, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    counts = _run_counts(key)
+    n_edges = len(counts)
     boundary = int((counts == 1).sum())
     nonmanifold_edges = int((counts > 2).sum())
     dkey = heads * n + tails
-    _, dcounts = np.unique(dkey, return_counts=True)
+    dcounts = _run_counts(dkey)
     inconsistent = int((dcounts > 1).sum())
     # vertex fans: corner (f, k) at vertex v = F[f, k]; the next corner around v is in the face across
     # the half-edge v -> F[f, k+1]'s twin, i.e. the face holding half-edge F[f, k+1] -> v.
@@ -92,10 +103,10 @@ def mesh_topology(V: np.ndarray, F: np.ndarray) -> dict:
     if m:
         adj = sp.coo_matrix((np.ones(len(heads)), (heads, tails)), shape=(n, n))
         n_comp, labels = connected_components(adj, directed=False)
-        components = int(len(np.unique(labels[used])))
+        components = int((np.bincount(labels[used]) > 0).sum())
     else:
         components = 0
-    euler = int(n_used - len(ukey) + m)
+    euler = int(n_used - n_edges + m)
     genus = (2 * components - euler) / 2 if components else 0.0
     return {
         "unreferenced": n - n_used,
@@ -157,8 +168,15 @@ def orientation_signs(S: np.ndarray, F: np.ndarray) -> np.ndarray:
     Evaluated as ``S_a . ((S_b - S_a) x (S_c - S_a))`` (equal in exact arithmetic): the edge
     differences keep the sign right for tiny triangles, where ``S_a . (S_b x S_c)`` cancels.
     """
-    A, B, C = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
-    return np.einsum("ij,ij->i", A, np.cross(B - A, C - A))
+    A = S[F[:, 0]]
+    B = S[F[:, 1]] - A
+    C = S[F[:, 2]] - A
+    # the cross product written out (np.cross allocates several temporaries per call; this is
+    # called tens of times per level on the full mesh)
+    out = A[:, 0] * (B[:, 1] * C[:, 2] - B[:, 2] * C[:, 1])
+    out += A[:, 1] * (B[:, 2] * C[:, 0] - B[:, 0] * C[:, 2])
+    out += A[:, 2] * (B[:, 0] * C[:, 1] - B[:, 1] * C[:, 0])
+    return out
 
 
 def spherical_triangle_areas(S: np.ndarray, F: np.ndarray) -> np.ndarray:

@@ -114,7 +114,7 @@ def moebius_center(
         cn = float(np.linalg.norm(c))
         if cn <= tol:
             break
-        J = 2.0 * (np.eye(3) - np.einsum("i,ij,ik->jk", w, S, S) / w.sum())
+        J = 2.0 * (np.eye(3) - ((S * w[:, None]).T @ S) / w.sum())
         try:
             a = -np.linalg.solve(J + 1e-14 * np.eye(3), c)
         except np.linalg.LinAlgError:

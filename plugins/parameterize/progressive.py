@@ -17,6 +17,7 @@ the one with fewer folds, then less low-density area, is returned (horse: 9.2 % 
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from .area import equalize_area, reweighted_tutte
 from .conformal import (
@@ -64,18 +65,26 @@ def spherical_tutte(V: np.ndarray, F: np.ndarray, *, iterations: int = 300) -> n
     return spherical_untangle(S, F)
 
 
-def _correct(S, F, V, area_method, outer, inner, area_iterations, area_max_vertices, q=None):
+def _correct(S, F, V, area_method, outer, inner, area_iterations, area_max_vertices, q=None,
+             adjacency=None):
     """Area correction of one level followed by untangling; returns ``(S, q)`` with ``q`` the
-    per-vertex log weights of the reweighted Tutte map (None for the other methods)."""
+    per-vertex log weights of the reweighted Tutte map (None for the other methods).
+    ``adjacency``: :func:`~.conformal.uniform_adjacency` of ``F`` (built once per level)."""
+    if adjacency is None:
+        adjacency = uniform_adjacency(F, len(S))
     if area_method == "tutte" and outer > 0:
+        # the unique edges (i < j, lexicographic) from the upper triangle of the adjacency
+        upper = sp.triu(adjacency, k=1).tocoo()
+        edges = np.stack([upper.row, upper.col], axis=1).astype(np.int64)
+        edges = edges[np.lexsort((edges[:, 1], edges[:, 0]))]
         with np.errstate(invalid="ignore", divide="ignore"):
             S_new, q_new = reweighted_tutte(S, F, V, outer=outer, inner=inner, vertex_log_weights=q,
-                                            return_weights=True)
+                                            return_weights=True, edges=edges)
         if np.isfinite(S_new).all():  # degenerate tiny meshes (a tetrahedron) keep their map
             S, q = S_new, q_new
     elif area_method == "flow" and area_iterations and len(S) <= area_max_vertices:
         S, q = equalize_area(S, F, V, iterations=area_iterations), None
-    return spherical_untangle(S, F, vertex_log_weights=q), q
+    return spherical_untangle(S, F, vertex_log_weights=q, adjacency=adjacency), q
 
 
 def _quality_key(V, F, S):
@@ -101,6 +110,7 @@ def progressive_sphere(
     cmcf_steps: int = 10,
     cmcf_time_step: float = 2.0,
     finest_length_power: float = 2.0,
+    finest_outer: int | None = None,
 ) -> np.ndarray:
     """Bijective spherical map by progressive coarse-to-fine embedding.
 
@@ -134,6 +144,9 @@ def progressive_sphere(
         :func:`~.conformal.spherical_untangle` with this ``length_power`` (no local area
         correction) and keep it when it has fewer folded faces or, as many, less low-density area
         (:func:`_quality_key`). ``0`` disables the candidate.
+    finest_outer : int, optional
+        Reweighting rounds on the full mesh (default ``level_outer``): the coarser levels have
+        already done the global transport, the full mesh only needs local corrections.
 
     Returns
     -------
@@ -176,16 +189,21 @@ def progressive_sphere(
         T, B = _closest_point_barycentric(Vf, Vc, Fc)  # = prolong_to_fine, sharing the query with q
         S_fine = _barycentric_sphere(T, B, S)
         q = None if q is None else (B * q[T]).sum(axis=1)
-        S = spherical_untangle(S_fine, Ff, max_fraction=0.05)
-        S, q = _correct(S, Ff, Vf, area_method, level_outer, level_inner, area_iterations, area_max_vertices, q)
+        Af = uniform_adjacency(Ff, len(Vf))
+        S = spherical_untangle(S_fine, Ff, max_fraction=0.05, adjacency=Af)
+        outer = level_outer if (finest_outer is None or Vf is not levels[0][0]) else finest_outer
+        S, q = _correct(S, Ff, Vf, area_method, outer, level_inner, area_iterations, area_max_vertices, q,
+                        adjacency=Af)
         if Vf is levels[0][0] and finest_length_power:
             # Second candidate on the full mesh: keep the prolonged map (it inherits the coarse area
             # correction) and repair its scattered folds with scale-preserving relaxation only. On
             # meshes with extreme compression (the horse's legs) the local correction above folds
             # hundreds of triangles and untangling them spreads the starved regions; there this
             # candidate is much better, elsewhere the corrected map is kept.
-            S_kept = spherical_untangle(S_fine, Ff, rings=0, max_fraction=0.05,
-                                        length_power=finest_length_power)
-            if _quality_key(Vf, Ff, S_kept) < _quality_key(Vf, Ff, S):
-                S = S_kept
+            key_corrected = _quality_key(Vf, Ff, S)
+            if key_corrected > (0, 0.0):  # (0, 0.0) cannot be beaten: skip the candidate
+                S_kept = spherical_untangle(S_fine, Ff, rings=0, max_fraction=0.05,
+                                            length_power=finest_length_power, adjacency=Af)
+                if _quality_key(Vf, Ff, S_kept) < key_corrected:
+                    S = S_kept
     return S

@@ -22,6 +22,20 @@ def _face_neighbours(F: np.ndarray, n: int) -> np.ndarray:
     m = F.shape[0]
     src = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])  # edge opposite corner 0, 1, 2
     dst = np.concatenate([F[:, 2], F[:, 0], F[:, 1]])
+    # fast path (closed, manifold, consistently oriented: every undirected edge appears exactly
+    # twice, once in each direction): one sort of the undirected keys pairs the twins
+    und = np.minimum(src, dst) * n + np.maximum(src, dst)
+    order = np.argsort(und)
+    su = und[order]
+    if su.size % 2 == 0 and su.size:
+        first, second = order[0::2], order[1::2]
+        if ((su[0::2] == su[1::2]).all() and (su[2::2] != su[1:-1:2]).all()
+                and (src[first] == dst[second]).all()):
+            result = np.empty(su.size, dtype=np.int64)
+            owner = np.tile(np.arange(m), 3)
+            result[first] = owner[second]
+            result[second] = owner[first]
+            return result.reshape(3, m).T
     keys = src * n + dst
     owner = np.tile(np.arange(m), 3)
     order = np.argsort(keys, kind="stable")
