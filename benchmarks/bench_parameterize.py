@@ -35,33 +35,22 @@ GOOD = ["spot.obj", "cow-libigl.obj", "bunny-libigl.obj", "armadillo-odedstein.o
 METHODS = {"cmcf": conformal_sphere, "progressive": progressive_sphere, "radial": radial_sphere}
 
 
-def read_obj(path):
-    V, F = [], []
-    with open(path) as fh:
-        for line in fh:
-            if line.startswith("v "):
-                V.append([float(x) for x in line.split()[1:4]])
-            elif line.startswith("f "):
-                F.append([int(t.split("/")[0]) - 1 for t in line.split()[1:4]])
-    return np.array(V), np.array(F, dtype=np.int64)
 
 
-def fill_holes(V, F):
-    """Drop unreferenced vertices and close each boundary loop with a centroid fan."""
-    import igl
 
-    used = np.unique(F)
-    remap = -np.ones(len(V), dtype=np.int64)
-    remap[used] = np.arange(len(used))
-    V, F = V[used], remap[F]
-    newV, newF, k = [V], [F], len(V)
-    for loop in igl.boundary_loop_all(F):
-        loop = np.asarray(loop)
-        newV.append(V[loop].mean(axis=0, keepdims=True))
-        newF.append(np.c_[np.roll(loop, -1), loop, np.full(len(loop), k)])
-        k += 1
-    return np.vstack(newV), np.vstack(newF).astype(np.int64)
 
+def read_mesh(path):
+    from plugins.io import read_mesh as read
+
+    return read(path)[:2]
+
+
+def filled(V, F):
+    """The mesh as meshmark prepares it (unreferenced vertices dropped, holes filled)."""
+    from plugins.prepare import prepare_mesh
+
+    p = prepare_mesh(V, F)
+    return p.V, p.F
 
 def timed(fn, V, F, repeats):
     times, S = [], None
@@ -87,9 +76,9 @@ def main(argv=None):
         if not path.exists():
             print(f"{name:24s} (missing)")
             continue
-        V, F = read_obj(path)
+        V, F = read_mesh(path)
         if name == "stanford-bunny":
-            V, F = fill_holes(V, F)
+            V, F = filled(V, F)
         for method in methods:
             sec, S = timed(METHODS[method], V, F, args.repeats)
             d = parameterization_diagnostics(V, F, S)
@@ -101,7 +90,7 @@ def main(argv=None):
         return
     import igl
 
-    V, F = read_obj(MODELS / "spot.obj")
+    V, F = read_mesh(MODELS / "spot.obj")
     rng = np.random.default_rng(0)
     print("\nscaling (spot, 1:4 subdivided, tiny seeded jitter)")
     for method in methods:

@@ -17,35 +17,18 @@ from plugins.parameterize import SphericalMesh, TopologyError  # noqa: E402
 from plugins.parameterize.stages import sphere_cmcf, sphere_progressive, sphere_radial  # noqa: E402
 
 
-def read_obj(path):
-    V, F = [], []
-    with open(path) as fh:
-        for line in fh:
-            if line.startswith("v "):
-                V.append([float(x) for x in line.split()[1:4]])
-            elif line.startswith("f "):
-                F.append([int(t.split("/")[0]) - 1 for t in line.split()[1:4]])
-    return np.array(V), np.array(F, dtype=np.int64)
+def read_mesh(path):
+    from plugins.io import read_mesh as read
+
+    return read(path)[:2]
 
 
-def fill_holes(V, F):
-    """Drop unreferenced vertices and close each boundary loop with a centroid fan."""
-    import igl
+def filled(V, F):
+    """The mesh as meshmark prepares it (unreferenced vertices dropped, holes filled)."""
+    from plugins.prepare import prepare_mesh
 
-    used = np.unique(F)
-    remap = -np.ones(len(V), dtype=np.int64)
-    remap[used] = np.arange(len(used))
-    V, F = V[used], remap[F]
-    newV, newF = [V], [F]
-    k = len(V)
-    for loop in igl.boundary_loop_all(F):
-        loop = np.asarray(loop)
-        newV.append(V[loop].mean(axis=0, keepdims=True))
-        # boundary loops run along the existing faces' edges; the fan goes the other way round
-        newF.append(np.c_[loop[1:].tolist() + [loop[0]], loop, np.full(len(loop), k)])
-        k += 1
-    return np.vstack(newV), np.vstack(newF).astype(np.int64)
-
+    p = prepare_mesh(V, F)
+    return p.V, p.F
 
 def ctx():
     return StageContext(node="parameterize")
@@ -53,7 +36,7 @@ def ctx():
 
 @pytest.mark.parametrize("name", ["spot.obj", "cow-libigl.obj", "bunny-libigl.obj"])
 def test_small_models_bijective(name):
-    V, F = read_obj(shared_model(name))
+    V, F = read_mesh(shared_model(name))
     out = sphere_cmcf(Mesh(V, F, name=name), context=ctx())
     assert isinstance(out, SphericalMesh)
     d = out.diagnostics
@@ -65,7 +48,7 @@ def test_small_models_bijective(name):
 
 
 def test_progressive_small_model():
-    V, F = read_obj(shared_model("spot.obj"))
+    V, F = read_mesh(shared_model("spot.obj"))
     out = sphere_progressive(Mesh(V, F, name="spot"), context=ctx())
     assert out.diagnostics["flipped"] == 0 and out.method == "progressive"
     assert out.diagnostics["low_density_area"] < 0.05
@@ -74,7 +57,7 @@ def test_progressive_small_model():
 def test_area_correction_beats_conformal():
     from plugins.parameterize import conformal_sphere, parameterization_diagnostics
 
-    V, F = read_obj(shared_model("spot.obj"))
+    V, F = read_mesh(shared_model("spot.obj"))
     conformal = parameterization_diagnostics(V, F, conformal_sphere(V, F, area_correction=False))
     corrected = parameterization_diagnostics(V, F, conformal_sphere(V, F))
     assert conformal["flipped"] == 0 and corrected["flipped"] == 0
@@ -84,7 +67,7 @@ def test_area_correction_beats_conformal():
 
 
 def test_stage_output_does_not_mutate_input():
-    V, F = read_obj(shared_model("bunny-libigl.obj"))
+    V, F = read_mesh(shared_model("bunny-libigl.obj"))
     mesh = Mesh(V, F)
     V0 = mesh.V.copy()
     out = sphere_cmcf(mesh, context=ctx())
@@ -92,7 +75,7 @@ def test_stage_output_does_not_mutate_input():
 
 
 def test_cmcf_is_deterministic():
-    V, F = read_obj(shared_model("bunny-libigl.obj"))
+    V, F = read_mesh(shared_model("bunny-libigl.obj"))
     a = sphere_cmcf(Mesh(V, F), context=ctx()).S
     b = sphere_cmcf(Mesh(V, F), context=ctx()).S
     assert np.array_equal(a, b)
@@ -100,13 +83,13 @@ def test_cmcf_is_deterministic():
 
 @pytest.mark.parametrize("stage_fn", [sphere_cmcf, sphere_progressive])
 def test_genus_one_raises(stage_fn):
-    V, F = read_obj(shared_model("bad/rocker-arm.obj"))
+    V, F = read_mesh(shared_model("bad/rocker-arm.obj"))
     with pytest.raises(TopologyError, match="genus"):
         stage_fn(Mesh(V, F), context=ctx())
 
 
 def test_radial_on_genus_one_reports():
-    V, F = read_obj(shared_model("bad/rocker-arm.obj"))
+    V, F = read_mesh(shared_model("bad/rocker-arm.obj"))
     c = ctx()
     out = sphere_radial(Mesh(V, F), context=c)
     assert not out.bijective and out.method == "radial"
@@ -122,9 +105,9 @@ def test_radial_on_genus_one_reports():
     [("armadillo-odedstein.obj", 0.05), ("stanford-bunny.obj", 0.05), ("horse.obj", 0.05)],
 )
 def test_large_models_bijective(name, max_low_density):
-    V, F = read_obj(shared_model(name))
+    V, F = read_mesh(shared_model(name))
     if name == "stanford-bunny.obj":
-        V, F = fill_holes(V, F)
+        V, F = filled(V, F)
     out = sphere_cmcf(Mesh(V, F), context=ctx())
     assert out.diagnostics["flipped"] == 0
     assert out.diagnostics["low_density_area"] < max_low_density
@@ -143,7 +126,7 @@ def test_scale_preserving_untangle_keeps_density():
         spherical_untangle,
     )
 
-    V, F = read_obj(shared_model("bunny-libigl.obj"))
+    V, F = read_mesh(shared_model("bunny-libigl.obj"))
     F = outward_faces(V, F)
     Vn = normalize_surface(V, F)
     Vc, Fc = decimate_for_hierarchy(Vn, F, 1000)
