@@ -202,3 +202,13 @@ def test_read_back_marked_file_keeps_counts(tmp_path, marked):
     write_mesh(path, marked.mesh.V, marked.mesh.F)
     V, F, _ = read_mesh(path)
     assert (V == marked.mesh.V).all() and (F == marked.mesh.F).all()
+
+
+def test_large_mesh_verification_reads_back_by_interpolation(shape, monkeypatch):
+    """Above VERIFY_EXACT_MAX vertices embed verifies by barycentric read-back: same verdict."""
+    from plugins.watermark import stages
+
+    monkeypatch.setattr(stages, "VERIFY_EXACT_MAX", 0)
+    marked = api.embed(shape, key=KEY, bits=BITS)
+    v = marked.report["verified"]
+    assert v["bit_errors"] == 0 and v["log10_p"] < -6 and not v["weak"]

@@ -146,13 +146,17 @@ def spherical_untangle(S: np.ndarray, F: np.ndarray, *, rings: int = 1, max_roun
     """
     S = np.array(S, dtype=float, copy=True)
     S_start = S.copy()
-    bad = orientation_signs(S, F) <= min_det
+    det = orientation_signs(S, F)
+    bad = det <= min_det
     n_start = int(bad.sum())
     n = len(S)
     A = None
+    touched = None
     for r in range(max_rounds):
         if r:
-            bad = orientation_signs(S, F) <= min_det
+            # only faces with a freed corner moved: re-evaluate those (same formula, same bits)
+            det[touched] = orientation_signs(S, F[touched])
+            bad = det <= min_det
         if not bad.any():
             return S  # nothing folded (any more): cannot be worse than the input
         if A is None:
@@ -187,6 +191,7 @@ def spherical_untangle(S: np.ndarray, F: np.ndarray, *, rings: int = 1, max_roun
         if not np.isfinite(X).all() or (nx < 1e-12).any():
             break
         S[fi] = X / nx
+        touched = free[F].any(axis=1)
     else:
         bad = orientation_signs(S, F) <= min_det  # after the last round (a break leaves S as checked)
     if bad.sum() > n_start:

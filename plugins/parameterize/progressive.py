@@ -87,6 +87,11 @@ def _correct(S, F, V, area_method, outer, inner, area_iterations, area_max_verti
     return spherical_untangle(S, F, vertex_log_weights=q, adjacency=adjacency), q
 
 
+#: meshes above this many vertices get ``LARGE_MESH_FINEST_OUTER`` reweighting rounds on the full mesh
+LARGE_MESH = 200_000
+LARGE_MESH_FINEST_OUTER = 3
+
+
 def _quality_key(V, F, S):
     """Sort key of a candidate map: folded faces first, then the low-density surface fraction."""
     density, frac = face_densities(V, F, S)
@@ -191,7 +196,10 @@ def progressive_sphere(
         q = None if q is None else (B * q[T]).sum(axis=1)
         Af = uniform_adjacency(Ff, len(Vf))
         S = spherical_untangle(S_fine, Ff, max_fraction=0.05, adjacency=Af)
-        outer = level_outer if (finest_outer is None or Vf is not levels[0][0]) else finest_outer
+        finest = finest_outer
+        if finest is None and len(Vf) > LARGE_MESH:
+            finest = LARGE_MESH_FINEST_OUTER  # the coarse levels did the work; 3 rounds keep < 5 % there
+        outer = level_outer if (finest is None or Vf is not levels[0][0]) else finest
         S, q = _correct(S, Ff, Vf, area_method, outer, level_inner, area_iterations, area_max_vertices, q,
                         adjacency=Af)
         if Vf is levels[0][0] and finest_length_power:
