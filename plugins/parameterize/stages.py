@@ -35,6 +35,17 @@ def _result(mesh, S, method, seconds, bijective_topology):
                          bijective=bool(bijective_topology and d["flipped"] == 0))
 
 
+def _bijective(mesh: Mesh, method: str, context: StageContext, compute) -> SphericalMesh:
+    """Topology check, the map, its canonical rotation and diagnostics; warns if any face folded."""
+    check_sphere_topology(mesh.V, mesh.F)
+    t0 = time.perf_counter()
+    S = _canonical(mesh, compute())
+    out = _result(mesh, S, method, time.perf_counter() - t0, True)
+    if out.diagnostics["flipped"]:
+        context.warn(f"{method} left {out.diagnostics['flipped']} flipped triangles: the map is not bijective")
+    return out
+
+
 @stage("parameterize.sphere", "cmcf")
 def sphere_cmcf(
     mesh: Mesh,
@@ -49,15 +60,9 @@ def sphere_cmcf(
     """Bijective spherical map: conformalized mean curvature flow on a coarse copy, Möbius centring,
     then area correction (reweighted spherical Tutte) level by level back to the full mesh, with
     untangling. Raises TopologyError unless genus 0."""
-    check_sphere_topology(mesh.V, mesh.F)
-    t0 = time.perf_counter()
-    S = conformal_sphere(mesh.V, mesh.F, steps=steps, time_step=time_step, coarse_vertices=coarse_vertices,
-                         area_correction=area_correction, ratio=ratio)
-    S = _canonical(mesh, S)
-    out = _result(mesh, S, "cmcf", time.perf_counter() - t0, True)
-    if out.diagnostics["flipped"]:
-        context.warn(f"cmcf left {out.diagnostics['flipped']} flipped triangles: the map is not bijective")
-    return out
+    return _bijective(mesh, "cmcf", context, lambda: conformal_sphere(
+        mesh.V, mesh.F, steps=steps, time_step=time_step, coarse_vertices=coarse_vertices,
+        area_correction=area_correction, ratio=ratio))
 
 
 @stage("parameterize.sphere", "progressive")
@@ -71,14 +76,8 @@ def sphere_progressive(
 ) -> SphericalMesh:
     """Bijective spherical map by progressive coarse-to-fine embedding (base mesh by spherical
     Tutte relaxation, levels split back by local parameterization). Raises TopologyError unless genus 0."""
-    check_sphere_topology(mesh.V, mesh.F)
-    t0 = time.perf_counter()
-    S = progressive_sphere(mesh.V, mesh.F, base_vertices=base_vertices, ratio=ratio, area_method=area_method)
-    S = _canonical(mesh, S)
-    out = _result(mesh, S, "progressive", time.perf_counter() - t0, True)
-    if out.diagnostics["flipped"]:
-        context.warn(f"progressive left {out.diagnostics['flipped']} flipped triangles: the map is not bijective")
-    return out
+    return _bijective(mesh, "progressive", context, lambda: progressive_sphere(
+        mesh.V, mesh.F, base_vertices=base_vertices, ratio=ratio, area_method=area_method))
 
 
 @stage("parameterize.sphere", "radial")
