@@ -236,3 +236,26 @@ def test_report_is_plain_data(tetrahedron):
     import json
 
     json.dumps(topology_report(*tetrahedron))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_near_duplicate_groups_match_brute_force(seed):
+    """The x-gap prefilter before the k-d tree loses no pair: same groups as all-pairs distances
+    (clusters, chains a little under the radius apart, and many points sharing one x)."""
+    from scipy.sparse.csgraph import connected_components
+
+    from plugins.prepare.topology import duplicate_vertex_groups
+
+    rng = np.random.default_rng(seed)
+    base = rng.random((60, 3))
+    base[:20, 0] = 0.5  # a plane of equal x: the prefilter keeps all of them, the tree decides
+    r = 1e-3 * np.linalg.norm(base.max(0) - base.min(0))
+    near = base[rng.integers(0, 60, 40)] + rng.normal(0, 0.4 * r, (40, 3))
+    chain = base[0] + np.outer(np.arange(1, 6), [0.9 * r, 0, 0])  # single linkage along x
+    V = np.vstack([base, near, chain, base[:5]])  # and exact duplicates
+    rep = duplicate_vertex_groups(V, 1e-3)
+    d = np.linalg.norm(V[:, None] - V[None], axis=2)
+    _, lab = connected_components(d <= r, directed=False)
+    expected = np.array([np.flatnonzero(lab == lab[i]).min() for i in range(len(V))])
+    assert np.array_equal(rep, expected)
+    assert (rep != np.arange(len(V))).sum() >= 30  # the case is not trivial

@@ -201,9 +201,8 @@ def read_obj(data: bytes, *, path=None):
 def write_obj(fh, V: np.ndarray, F: np.ndarray) -> None:
     """Write OBJ text to a binary file object (floats as shortest round-trip repr, faces 1-based)."""
     fh.write(f"# meshmark OBJ: {V.shape[0]} vertices, {F.shape[0]} triangles\n".encode())
+    # one %-format over the flat list: half the time of a per-row f-string join
     if V.shape[0]:
-        fh.write("\n".join([f"v {x!r} {y!r} {z!r}" for x, y, z in V.tolist()]).encode())
-        fh.write(b"\n")
+        fh.write((("v %r %r %r\n" * V.shape[0]) % tuple(V.ravel().tolist())).encode())
     if F.shape[0]:
-        fh.write("\n".join([f"f {a} {b} {c}" for a, b, c in (F + 1).tolist()]).encode())
-        fh.write(b"\n")
+        fh.write((("f %d %d %d\n" * F.shape[0]) % tuple((F + 1).ravel().tolist())).encode())

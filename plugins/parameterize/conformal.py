@@ -161,18 +161,20 @@ def spherical_untangle(S: np.ndarray, F: np.ndarray, *, rings: int = 1, max_roun
             return S  # nothing folded (any more): cannot be worse than the input
         if A is None:
             A = uniform_adjacency(F, n) if adjacency is None else adjacency
-            if length_power:
-                A = A.tocoo()
-                length = np.linalg.norm(S_start[A.row] - S_start[A.col], axis=1)
-                logw = -length_power * np.log(np.maximum(length, 1e-12))
+            if length_power or vertex_log_weights is not None:
+                # reweight in place of the CSR pattern (no COO round trip and re-sort)
+                A = A.tocsr()
+                row = np.repeat(np.arange(n), np.diff(A.indptr))
+                col = A.indices
+                logw = np.zeros(len(col))
+                if length_power:
+                    length = np.linalg.norm(S_start[row] - S_start[col], axis=1)
+                    logw -= length_power * np.log(np.maximum(length, 1e-12))
                 if vertex_log_weights is not None:
                     q = np.asarray(vertex_log_weights, dtype=float)
-                    logw += 0.5 * (q[A.row] + q[A.col])
-                A = sp.csr_matrix((np.exp(logw - logw.max()), (A.row, A.col)), shape=(n, n))
-            elif vertex_log_weights is not None:
-                q = np.asarray(vertex_log_weights, dtype=float)
-                A = A.tocoo()
-                A = sp.csr_matrix((np.exp(0.5 * (q[A.row] + q[A.col]) - q.max()), (A.row, A.col)), shape=(n, n))
+                    logw += 0.5 * (q[row] + q[col])
+                shift = logw.max() if length_power else q.max()
+                A = sp.csr_matrix((np.exp(logw - shift), col, A.indptr), shape=(n, n))
         free = np.zeros(n, dtype=bool)
         free[F[bad].ravel()] = True
         for _ in range(rings + r // 3):
@@ -180,18 +182,17 @@ def spherical_untangle(S: np.ndarray, F: np.ndarray, *, rings: int = 1, max_roun
         if free.sum() > max_fraction * n:
             break  # a global problem: local relaxation cannot fix it (the caller decides)
         fi = np.flatnonzero(free)
-        bi = np.flatnonzero(~free)
         Afi = A[fi]
         deg = np.asarray(Afi.sum(axis=1)).ravel()
         Aff = Afi[:, fi]
-        Afb = Afi[:, bi]
         K = (sp.diags(deg) - Aff).tocsc()
-        X = sla.splu(K).solve(np.asarray(Afb @ S[bi]))
+        # A[fi][:, fixed] @ S[fixed] = A[fi] @ S - A[fi][:, fi] @ S[fi], without slicing the fixed columns
+        X = sla.splu(K).solve(np.asarray(Afi @ S - Aff @ S[fi]))
         nx = np.linalg.norm(X, axis=1, keepdims=True)
         if not np.isfinite(X).all() or (nx < 1e-12).any():
             break
         S[fi] = X / nx
-        touched = free[F].any(axis=1)
+        touched = free[F[:, 0]] | free[F[:, 1]] | free[F[:, 2]]
     else:
         bad = orientation_signs(S, F) <= min_det  # after the last round (a break leaves S as checked)
     if bad.sum() > n_start:

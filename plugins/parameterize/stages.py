@@ -9,6 +9,7 @@ import numpy as np
 
 from flow import StageContext, stage
 from plugins.mesh import Mesh
+from plugins.prepare.topology import recall_report
 
 from . import SphericalMesh
 from .conformal import conformal_sphere, surface_face_areas
@@ -35,9 +36,20 @@ def _result(mesh, S, method, seconds, bijective_topology):
                          bijective=bool(bijective_topology and d["flipped"] == 0))
 
 
+def _is_known_sphere(mesh: Mesh) -> bool:
+    """True when ``mesh.prepare`` already established, for this very connectivity, what
+    :func:`check_sphere_topology` checks (saves recomputing it; anything else is checked again).
+    Only connectivity facts are used: a zero ``degenerate_faces`` implies no repeated corner."""
+    r = recall_report(mesh.n_vertices, mesh.F)
+    return bool(r and r["closed"] and r["manifold"] and r["consistently_oriented"] and r["components"] == 1
+                and r["genus"] == 0 and r["unreferenced_vertices"] == 0 and r["degenerate_faces"] == 0
+                and r["faces"] >= 4)
+
+
 def _bijective(mesh: Mesh, method: str, context: StageContext, compute) -> SphericalMesh:
     """Topology check, the map, its canonical rotation and diagnostics; warns if any face folded."""
-    check_sphere_topology(mesh.V, mesh.F)
+    if not _is_known_sphere(mesh):
+        check_sphere_topology(mesh.V, mesh.F)
     t0 = time.perf_counter()
     S = _canonical(mesh, compute())
     out = _result(mesh, S, method, time.perf_counter() - t0, True)

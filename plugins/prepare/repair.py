@@ -26,6 +26,7 @@ from plugins.prepare.topology import (
     face_components,
     halfedge_ends,
     orientation_classes,
+    remember_report,
     topology_report,
     vertex_fans,
 )
@@ -1041,6 +1042,7 @@ def prepare_mesh(
             f"{report_after['components']}); please report this mesh",
         )
     kept = input_index >= 0
+    remember_report(len(V1), F1, report_after)
     return Preparation(
         V=V1,
         F=F1,

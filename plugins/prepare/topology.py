@@ -21,7 +21,9 @@ Definitions used throughout
 
 from __future__ import annotations
 
+import collections
 import dataclasses
+import hashlib
 
 import numpy as np
 import scipy.sparse as sp
@@ -43,6 +45,8 @@ __all__ = [
     "duplicate_face_mask",
     "topology_report",
     "check_sphere_topology",
+    "remember_report",
+    "recall_report",
 ]
 
 #: how many example indices an error or a report names
@@ -333,9 +337,18 @@ def _duplicate_groups(V, tolerance, scale=None) -> tuple[np.ndarray, int]:
     rep = first[inv]
     radius = tolerance * (bounding_box_diagonal(V) if scale is None else scale) if tolerance > 0 else 0.0
     if radius > 0 and len(first) > 1:
+        # two points within ``radius`` differ by at most ``radius`` in x, so in x order every gap
+        # between them is <= radius: only points with such a gap to a neighbour can pair up
         U = V[first]
-        pairs = cKDTree(U).query_pairs(radius, output_type="ndarray")
+        order = np.argsort(U[:, 0])
+        close = np.diff(U[order, 0]) <= radius * (1 + 1e-9)  # a superset: the tree decides
+        near = np.zeros(len(U), dtype=bool)
+        near[order[1:][close]] = True
+        near[order[:-1][close]] = True
+        cand = np.flatnonzero(near)
+        pairs = cKDTree(U[cand]).query_pairs(radius, output_type="ndarray") if len(cand) > 1 else []
         if len(pairs):
+            pairs = cand[pairs]
             k = len(first)
             graph = sp.coo_matrix((np.ones(len(pairs), np.int8), (pairs[:, 0], pairs[:, 1])), shape=(k, k))
             _, lab = connected_components(graph, directed=False)
@@ -565,3 +578,34 @@ def check_sphere_topology(report: dict) -> None:
             f"mesh has genus {handles}: a bijective spherical map does not exist; use parameterize impl "
             "'radial' (non-bijective fallback) or close the handle in a mesh editor",
         )
+
+
+
+# connectivity fingerprint -> report, most recent last (a few entries: one per mesh in flight)
+_REPORTS: collections.OrderedDict = collections.OrderedDict()
+_REPORTS_KEPT = 16
+
+
+def _connectivity_key(n_vertices: int, F: np.ndarray) -> tuple:
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    return int(n_vertices), F.shape, hashlib.blake2b(F.data, digest_size=16).digest()
+
+
+def remember_report(n_vertices: int, F: np.ndarray, report: dict) -> None:
+    """Let :func:`recall_report` answer ``report`` for this connectivity (``n_vertices``, ``F``).
+
+    A later stage of the same process (the spherical parameterizer's topology check) then reuses
+    what :func:`topology_report` found instead of recomputing it. The key is the content of ``F``
+    (a 128-bit hash, about 1 ms per million faces), so a changed mesh is never mistaken for the
+    prepared one. Only the connectivity facts of a report may be relied on this way.
+    """
+    key = _connectivity_key(n_vertices, F)
+    _REPORTS[key] = report
+    _REPORTS.move_to_end(key)
+    while len(_REPORTS) > _REPORTS_KEPT:
+        _REPORTS.popitem(last=False)
+
+
+def recall_report(n_vertices: int, F: np.ndarray) -> dict | None:
+    """The report :func:`remember_report` stored for this connectivity, else None."""
+    return _REPORTS.get(_connectivity_key(n_vertices, F))
