@@ -259,3 +259,31 @@ def test_near_duplicate_groups_match_brute_force(seed):
     expected = np.array([np.flatnonzero(lab == lab[i]).min() for i in range(len(V))])
     assert np.array_equal(rep, expected)
     assert (rep != np.arange(len(V))).sum() >= 30  # the case is not trivial
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_report_shortcuts_agree_with_the_direct_computations(seed):
+    """The report skips the duplicate-face search and the orientation classes when the edge table
+    proves them empty; on random edits of closed meshes (duplicated, flipped, extra, dropped
+    faces) its answers equal the direct computations."""
+    from plugins.prepare.topology import duplicate_face_mask, orientation_classes
+
+    rng = np.random.default_rng(seed)
+    V, F = (octa, cube, tetra)[seed % 3]()
+    F = F.copy()
+    edits = rng.integers(0, 4, size=rng.integers(0, 4))
+    for e in edits:
+        f = F[rng.integers(len(F))]
+        if e == 0:
+            F = np.vstack([F, f[::-1] if rng.random() < 0.5 else f])  # a duplicate
+        elif e == 1:
+            k = rng.integers(len(F))
+            F[k] = F[k, ::-1]  # a flipped face
+        elif e == 2:
+            F = np.vstack([F, rng.choice(len(V), 3, replace=False)])  # an extra face
+        else:
+            F = np.delete(F, rng.integers(len(F)), axis=0)  # a hole
+    r = topology_report(V, F)
+    assert r["duplicate_faces"] == int(duplicate_face_mask(F).sum())
+    keep, flip = orientation_classes(F)
+    assert r["orientable"] == bool(not (keep == flip).any())

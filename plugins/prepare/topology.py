@@ -433,7 +433,7 @@ def topology_report(V, F, *, tolerance: float = 1e-12) -> dict:
         "duplicate_vertices": int((rep != np.arange(n)).sum()),
         "duplicate_vertices_exact": exact,
         "degenerate_faces": int(degenerate_face_mask(V, F, tolerance).sum()) if m else 0,
-        "duplicate_faces": int(duplicate_face_mask(F).sum()),
+        "duplicate_faces": 0,  # below: skipped when the edge table rules duplicates out
         "bbox_diagonal": diag,
     }
     if m == 0:
@@ -465,8 +465,12 @@ def topology_report(V, F, *, tolerance: float = 1e-12) -> dict:
     # orientation: every two-face edge traversed in opposite directions
     h1, h2 = table.halfedge_pairs()
     consistent = bool(np.all(s[h1] != s[h2])) and nm_edges.size == 0
-    keep_label, flip_label = orientation_classes(F, table)
-    non_orientable_face = keep_label == flip_label
+    if consistent:
+        # every manifold edge already agrees: each component is oriented as it is
+        non_orientable_face = np.zeros(m, dtype=bool)
+    else:
+        keep_label, flip_label = orientation_classes(F, table)
+        non_orientable_face = keep_label == flip_label
 
     # boundary loops
     boundary, loop_of_edge, loop_lengths = boundary_edge_components(table, n)
@@ -477,6 +481,11 @@ def topology_report(V, F, *, tolerance: float = 1e-12) -> dict:
     V_c = np.bincount(vc % n_comp, minlength=n_comp)
     E_c = np.bincount(comp_of_edge, minlength=n_comp)
     F_c = np.bincount(comp, minlength=n_comp)
+    # two faces on the same three vertices share all three edges; with at most two faces per edge
+    # nothing else touches them, so they form a two-face component: without such components (and
+    # with no edge of more than two faces) there is no duplicate face and no need to search
+    if nm_edges.size or (F_c == 2).any():
+        report["duplicate_faces"] = int(duplicate_face_mask(F).sum())
     b_c = np.zeros(n_comp, dtype=np.int64)
     if boundary.size:
         loop_comp = np.zeros(len(loop_lengths), dtype=np.int64)
