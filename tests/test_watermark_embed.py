@@ -121,14 +121,20 @@ def test_over_capacity_payload_is_refused_with_numbers(shape):
     assert "40000 bits" in msg and "capacity" in msg and "carries" in msg
 
 
-def test_image_payload_round_trip(shape, tmp_path):
+def test_image_payload_round_trip(shape, tmp_path, monkeypatch):
     from PIL import Image
 
     img = np.zeros((20, 20), dtype=np.uint8)
     img[4:16, 6:9] = 255
     img[4:7, 6:15] = 255
     Image.fromarray(img).save(tmp_path / "logo.png")
+    from plugins.watermark import spread
+
+    calls = []
+    original = spread.plan_carriers
+    monkeypatch.setattr(spread, "plan_carriers", lambda *a, **k: calls.append(1) or original(*a, **k))
     marked = api.embed(shape, key=KEY, image=str(tmp_path / "logo.png"), ecc="none")
+    assert len(calls) == 1  # the plan that sizes the logo is the one embedded with
     found = api.extract((marked.mesh.V, marked.mesh.F), marked.record, key=KEY)
     assert found.payload.kind == "image" and found.payload.shape == (20, 20)
     assert (found.payload.to_image() == img).all()

@@ -151,8 +151,12 @@ def _base_header(sampling: SphericalSampling, transform, settings: EmbedSettings
     }
 
 
-def embed_spread(sampling: SphericalSampling, transform, payload: Payload, key, settings: EmbedSettings = EmbedSettings()):
+def embed_spread(sampling: SphericalSampling, transform, payload: Payload, key, settings: EmbedSettings = EmbedSettings(),
+                 *, planned: tuple[Channel, spread.CarrierPlan] | None = None):
     """Spread-spectrum embedding on a sampled, parameterized (prepared) mesh.
+
+    ``planned``: the :class:`Channel` of ``sampling`` and its carrier plan at ``settings.min_gain``
+    when the caller already has them (the stage sizes a logo to the capacity first).
 
     Returns
     -------
@@ -166,8 +170,11 @@ def embed_spread(sampling: SphericalSampling, transform, payload: Payload, key, 
     t0 = time.perf_counter()
     if not settings.target_rms > 0:
         raise ValueError(f"target_rms must be > 0, got {settings.target_rms!r}")
-    channel = Channel.from_sampling(sampling)
-    plan = spread.plan_carriers(transform, channel, min_gain=settings.min_gain)
+    if planned is None:
+        channel = Channel.from_sampling(sampling)
+        plan = spread.plan_carriers(transform, channel, min_gain=settings.min_gain)
+    else:
+        channel, plan = planned
     cap = capacity(plan, settings)
     try:
         code = ecc.make_code(settings.ecc if settings.ecc != "conv+rep" else "conv+rep", payload.n_bits,

@@ -157,16 +157,20 @@ def _verify(marked: E.Marked, key: str, disp: np.ndarray) -> dict:
 def _embed(embedder, coefficients, prepared, spec: PayloadSpec, key: str, settings: E.EmbedSettings,
            verify: bool = True) -> E.Marked:
     sampling, transform = coefficients.sampling, coefficients.transform
+    extra = {}
     if spec.kind == "logo":
         from plugins.watermark import spread
         from plugins.watermark.channel import Channel
 
-        plan = spread.plan_carriers(transform, Channel.from_sampling(sampling), min_gain=settings.min_gain)
+        channel = Channel.from_sampling(sampling)
+        plan = spread.plan_carriers(transform, channel, min_gain=settings.min_gain)
         cap = E.capacity(plan, settings)
         pl = spec.resolve(cap["payload_bits_coded"] if settings.ecc != "none" else cap["payload_bits_uncoded"])
+        if embedder is E.embed_spread:
+            extra["planned"] = (channel, plan)  # sized with it: do not plan twice
     else:
         pl = spec.resolve(0)
-    disp, record, report = embedder(sampling, transform, pl, key, settings)
+    disp, record, report = embedder(sampling, transform, pl, key, settings, **extra)
     marked = _marked(prepared, disp, record, pl, report)
     if verify:
         marked.report["verified"] = _verify(marked, key, disp)
