@@ -161,16 +161,23 @@ def _check_complete(folder: Path) -> list[str]:
 
 
 @pytest.mark.slow
-def test_interrupted_run_leaves_complete_files_and_says_what_finished(tmp_path):
+@pytest.mark.parametrize("executor", ["local", "dask"])
+def test_interrupted_run_leaves_complete_files_and_says_what_finished(tmp_path, executor):
+    if executor == "dask":
+        pytest.importorskip("distributed")
     out = tmp_path / "run"
+    extra = ["--executor", "dask", "--workers", "2"] if executor == "dask" else []
     proc = subprocess.Popen([sys.executable, "-m", "flow.cli", "run", "paper", "--set", "models=[synthetic:5]",
-                             "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--out", str(out), *extra], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
     try:
         deadline = time.monotonic() + 60
         while not (out / "manifest.json").exists() and time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.05)
-        time.sleep(2.0)  # in the middle of the item
+        # in the middle of the item (a local cluster first takes a few seconds to start its workers)
+        time.sleep(2.0 if executor == "local" else 8.0)
         assert proc.poll() is None, "the run finished before it could be interrupted; use a larger model"
+        workers = _descendants(proc.pid)
         proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=60)
     finally:
@@ -187,6 +194,40 @@ def test_interrupted_run_leaves_complete_files_and_says_what_finished(tmp_path):
     assert manifest["status"] == "interrupted", manifest["status"]
     assert manifest["items"] == len(finished)
     assert "report.md" not in names, "a report was written for an interrupted run"
+    if executor == "dask":  # the local cluster's worker processes went with it
+        assert workers, "no worker processes seen: the run did not use a local cluster"
+        deadline = time.monotonic() + 15
+        while _alive(workers) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not _alive(workers), _alive(workers)
+
+
+def _descendants(pid: int) -> set[int]:
+    """All processes below ``pid`` (a local cluster's nannies and workers)."""
+    parent = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            parent[int(stat.parent.name)] = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+    out, frontier = set(), {pid}
+    while frontier:
+        frontier = {p for p, pp in parent.items() if pp in frontier} - out
+        out |= frontier
+    return out
+
+
+def _alive(pids: set[int]) -> list[int]:
+    """The ones still running (zombies count as gone)."""
+    alive = []
+    for p in pids:
+        try:
+            state = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if state != "Z":
+            alive.append(p)
+    return alive
 
 
 def test_record_write_failing_midway_leaves_nothing(tmp_path, monkeypatch):
