@@ -122,16 +122,16 @@ def test_mixed_orientation_is_still_located():
 
 
 @pytest.mark.parametrize(
-    "walk, schedule, budget",
-    [(256, (16, 64, 256, 1024), 200_000_000), (256, (), 0), (1, (16,), 200_000_000), (1, (), 200_000_000)],
-    ids=["default", "walk-only", "kd-then-brute-force", "brute-force-only"],
+    "walk, nearest, cap_search",
+    [(256, 16, True), (256, 0, False), (1, 16, True), (1, 0, True)],
+    ids=["default", "walk-only", "nearest-then-cap-search", "cap-search-only"],
 )
-def test_skinny_triangles_around_a_dense_cluster(monkeypatch, walk, schedule, budget):
+def test_skinny_triangles_around_a_dense_cluster(monkeypatch, walk, nearest, cap_search):
     import plugins.sample.locate as locate_module
 
     monkeypatch.setattr(locate_module, "_WALK_STEPS", walk)
-    monkeypatch.setattr(locate_module, "_K_SCHEDULE", schedule)
-    monkeypatch.setattr(locate_module, "_BRUTE_FORCE_BUDGET", budget)
+    monkeypatch.setattr(locate_module, "_NEAREST_CANDIDATES", nearest)
+    monkeypatch.setattr(locate_module, "_CAP_SEARCH", cap_search)
     # long thin triangles fan out of a dense cap: their centroids are far from many queries
     rng = np.random.default_rng(12)
     cap = np.array([0.0, 0.0, 1.0]) + 0.05 * rng.normal(size=(3000, 3)) * np.array([1, 1, 0])
@@ -146,3 +146,116 @@ def test_skinny_triangles_around_a_dense_cluster(monkeypatch, walk, schedule, bu
     face, bary = locate_on_sphere(S, F, Q, diagnostics=diagnostics)
     assert diagnostics["unlocated"] == 0
     _check_contains(S, F, Q, face, bary)
+
+
+def _brute_force_scores(S, F, Q):
+    """``(N, m)`` smallest radial barycentric of every query in every face (-inf behind it)."""
+    S = S / np.linalg.norm(S, axis=1, keepdims=True)
+    A, B, C = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
+    w = np.stack([Q @ np.cross(B, C).T, Q @ np.cross(C, A).T, Q @ np.cross(A, B).T])  # (3, N, m)
+    total = w.sum(axis=0)
+    front = total * np.sign(np.einsum("ij,ij->i", A, np.cross(B, C)))[None, :] > 0
+    return np.where(front, (w / np.where(total == 0, 1.0, total)).min(axis=0), -np.inf)
+
+
+def _folded_map(n, seed):
+    """Both hemispheres of a random sphere mesh pressed onto one cap around +z (2-to-1, folded
+    along the equator): most directions are covered by no face, the cap by two."""
+    S, F = _random_sphere_mesh(n, seed)
+    T = np.column_stack([S[:, 0], S[:, 1], np.abs(S[:, 2]) + 1.5])
+    return T / np.linalg.norm(T, axis=1, keepdims=True), F
+
+
+def test_folded_map_most_queries_uncontained_is_exact_and_linear():
+    from scipy.spatial import cKDTree
+
+    S, F = _folded_map(800, 20)
+    Q = _directions(4000, 21)
+    scores = _brute_force_scores(S, F, Q)
+    contained = (scores >= -1e-9).any(axis=1)
+    assert (~contained).sum() > 0.6 * Q.shape[0]  # most queries are covered by no face
+    diagnostics = {}
+    face, bary = locate_on_sphere(S, F, Q, diagnostics=diagnostics)
+    # exactly the uncontained queries are unlocated, every contained one gets a containing face
+    assert diagnostics["unlocated"] == (~contained).sum()
+    assert diagnostics["exhaustive"]
+    _check_contains(S, F, Q[contained], face[contained], bary[contained])
+    # the uncontained ones: clamped barycentrics of their face, at least as good as the nearest
+    # 16 centroids (always among the candidates)
+    out = ~contained
+    assert bary[out].min() >= 0 and np.allclose(bary[out].sum(axis=1), 1.0)
+    raw = radial_barycentrics(S / np.linalg.norm(S, axis=1, keepdims=True), F, face[out], Q[out])
+    clamped = np.clip(raw, 0, None)
+    assert np.allclose(bary[out], clamped / clamped.sum(axis=1, keepdims=True))
+    got = scores[np.flatnonzero(out), face[out]]
+    unit = S / np.linalg.norm(S, axis=1, keepdims=True)
+    centroids = unit[F].sum(axis=1)
+    _, near = cKDTree(centroids / np.linalg.norm(centroids, axis=1, keepdims=True)).query(Q[out], k=16)
+    assert np.all(got >= np.take_along_axis(scores[np.flatnonzero(out)], near, axis=1).max(axis=1))
+    behind = ~np.isfinite(got)  # no candidate faces the query: the nearest centroid's face
+    assert np.array_equal(face[out][behind], near[behind, 0])
+    # not quadratic: walks stop on their cycles, the cap search tests few pairs
+    assert diagnostics["walk_steps"] < 256
+    assert diagnostics["searched"] == (~contained).sum()
+    assert diagnostics["tests"] < 25 * Q.shape[0]  # every face for every query: 1596 per query
+    # deterministic, and each answer depends only on its own query
+    perm = np.random.default_rng(22).permutation(Q.shape[0])
+    face_p, bary_p = locate_on_sphere(S, F, Q[perm])
+    assert np.array_equal(face_p, face[perm]) and np.array_equal(bary_p, bary[perm])
+
+
+def test_cap_search_alone_finds_every_contained_query_of_a_folded_map(monkeypatch):
+    import plugins.sample.locate as locate_module
+
+    monkeypatch.setattr(locate_module, "_WALK_STEPS", 1)
+    monkeypatch.setattr(locate_module, "_NEAREST_CANDIDATES", 0)
+    S, F = _folded_map(600, 23)
+    Q = _directions(3000, 24)
+    contained = (_brute_force_scores(S, F, Q) >= -1e-9).any(axis=1)
+    diagnostics = {}
+    face, bary = locate_on_sphere(S, F, Q, diagnostics=diagnostics)
+    assert diagnostics["unlocated"] == (~contained).sum()
+    _check_contains(S, F, Q[contained], face[contained], bary[contained])
+
+
+def test_search_budget_bounds_the_work(monkeypatch):
+    import plugins.sample.locate as locate_module
+
+    S, F = _folded_map(600, 25)
+    Q = _directions(3000, 26)
+    full = {}
+    locate_on_sphere(S, F, Q, diagnostics=full)
+    assert full["search_pairs"] > 100
+    monkeypatch.setattr(locate_module, "_SEARCH_BUDGET", 100)
+    cut = {}
+    face, bary = locate_on_sphere(S, F, Q, diagnostics=cut)
+    assert not cut["exhaustive"] and cut["search_pairs"] <= 100
+    assert cut["unlocated"] >= full["unlocated"]
+    assert face.min() >= 0 and bary.min() >= 0 and np.allclose(bary.sum(axis=1), 1.0)
+
+
+@pytest.mark.parametrize("tolerance", [0.0, 1e-9, 1e-3, 0.2])
+def test_cap_radius_holds_every_direction_that_passes_the_test(tolerance):
+    from plugins.sample.locate import _cap_radii
+
+    rng = np.random.default_rng(27)
+    n = 3000
+    centre = rng.normal(size=(n, 3))
+    centre /= np.linalg.norm(centre, axis=1, keepdims=True)
+    spread = 10.0 ** rng.uniform(-7, 0.3, size=(n, 1, 1))  # tiny to wider than a hemisphere
+    T = centre[:, None, :] + spread * rng.normal(size=(n, 3, 3))
+    T /= np.linalg.norm(T, axis=2, keepdims=True)
+    A, B, C = T[:, 0], T[:, 1], T[:, 2]
+    z = A + B + C
+    z /= np.linalg.norm(z, axis=1, keepdims=True)
+    radius = _cap_radii(A, B, C, z, tolerance)
+    for _ in range(20):  # weights summing to 1, each >= -tolerance, corners included
+        w = rng.dirichlet([0.3, 0.3, 0.3], size=n) * (1 + 2 * tolerance) - tolerance
+        w[:, 2] = 1.0 - w[:, 0] - w[:, 1]
+        ok = w.min(axis=1) >= -tolerance
+        q = w[:, :1] * A + w[:, 1:2] * B + w[:, 2:] * C
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        assert np.all(np.linalg.norm(q - z, axis=1)[ok] <= radius[ok])
+    corners = np.max([np.linalg.norm(X - z, axis=1) for X in (A, B, C)], axis=0)
+    assert np.all(radius >= corners)
+    assert np.all(radius[corners < 1e-3] <= corners[corners < 1e-3] * (1 + 10 * tolerance) + 1e-11)

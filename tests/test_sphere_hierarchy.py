@@ -171,3 +171,34 @@ def test_locate_in_hierarchy_matches_brute_force(base):
     assert unlocated2 == 0 and face2.max() < h.faces[2].shape[0]
     with pytest.raises(ValueError):
         locate_in_hierarchy(h, Q, level=5)
+
+
+@pytest.mark.parametrize("base", BASES)
+def test_locate_in_hierarchy_on_and_next_to_base_edges(base):
+    # the base face is picked as the nearest face centre: exact for the regular bases, and
+    # queries on (or a rounding error away from) base edges and vertices still get a face
+    # that holds them, at every target level
+    h = subdivided_sphere(base, 5)
+    V0, F0 = base_polyhedron(base)
+    t = np.linspace(0.0, 1.0, 41)[:, None, None]
+    a, b = V0[F0[:, 0]], V0[F0[:, 1]]
+    on_edges = (1 - t) * a[None] + t * b[None]
+    Q = np.concatenate([on_edges.reshape(-1, 3), V0])
+    Q /= np.linalg.norm(Q, axis=1, keepdims=True)
+    rng = np.random.default_rng(4)
+    Q = np.concatenate([Q, Q + 1e-13 * rng.normal(size=Q.shape)])
+    Q /= np.linalg.norm(Q, axis=1, keepdims=True)
+    for level in (0, 1, 3, 5):
+        face, bary, unlocated = locate_in_hierarchy(h, Q, level=level)
+        assert unlocated == 0
+        assert bary.min() >= -1e-9 and np.allclose(bary.sum(axis=1), 1.0)
+        P = np.einsum("ij,ijk->ik", bary, h.vertices[h.faces[level][face]])
+        assert np.allclose(P / np.linalg.norm(P, axis=1, keepdims=True), Q, atol=1e-12)
+
+
+def test_locate_in_hierarchy_rejects_bad_queries():
+    h = subdivided_sphere("icosahedron", 2)
+    with pytest.raises(ValueError, match="Q must be"):
+        locate_in_hierarchy(h, np.ones((4, 2)))
+    with pytest.raises(ValueError, match="level must be"):
+        locate_in_hierarchy(h, np.ones((4, 3)), level=-1)

@@ -60,6 +60,10 @@ __all__ = [
 CONVERGED_RESIDUAL = 2e-3
 #: the reverse (reference -> suspect, trimmed by 30 %) residual must stay below this for convergence.
 CONVERGED_REVERSE_RESIDUAL = 2e-2
+#: the fit ICP finds from the identity is kept (over a better-scoring other start) when its relative
+#: RMS residual is below this and its MSE within ``IDENTITY_MSE_RATIO`` of the best (see ``align``)
+IDENTITY_RESIDUAL = 1e-3
+IDENTITY_MSE_RATIO = 2.0
 
 
 class RegistrationError(ValueError):
@@ -588,9 +592,14 @@ def align(
     L_i, t_i, mse_i, its, _ = _icp(coarse, target, L_id, t_id, model="similarity", trim=trim,
                                    iterations=max(5, max_iterations // 2), level="coarse", tol=1e-7, scale_anchor=1.0)
     total_iterations += its
+    # Near the noise floor (a residual the size of a watermark or a light attack) the other poses of
+    # a symmetric shape fit only by fitting the mark's own displacement -- by 5 to 25 % on a marked
+    # torus -- while a genuine motion leaves the identity's fit far above IDENTITY_RESIDUAL or far
+    # worse than the moved pose's (twice the mark's misfit at the least).
     if _valid(L_i, allow_mirror, 1.0):
         mse_i = _plane_mse(coarse, target, L_i, t_i, trim)
-        if mse_i <= 1.05 * chosen[3] + 1e-18:
+        quiet = np.sqrt(mse_i) / diag < IDENTITY_RESIDUAL and mse_i <= IDENTITY_MSE_RATIO * chosen[3]
+        if mse_i <= 1.05 * chosen[3] + 1e-18 or quiet:
             chosen_model, chosen = "similarity", ("identity", L_i, t_i, mse_i, 1.0)
 
     label, L, t, _, g0 = chosen

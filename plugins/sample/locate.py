@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sparse
 from scipy.spatial import cKDTree
 
 __all__ = ["locate_on_sphere", "radial_barycentrics"]
 
-_K_SCHEDULE = (16, 64, 256, 1024)
 _WALK_STEPS = 256
-_BRUTE_FORCE_BUDGET = 200_000_000  # query x face tests allowed for the last few queries
-_BRUTE_FORCE_CHUNK = 20_000_000
+_NEAREST_CANDIDATES = 16  # nearest centroids tested for what the walk does not place
+_CAP_SEARCH = True  # the exhaustive bounding-cap search (off only in tests of the other stages)
+_SEARCH_BUDGET = 20_000_000  # query x face tests the bounding-cap search may spend
+_TEST_CHUNK = 1_000_000  # query x face pairs tested at once
+_SMALLEST_CLASS = -30  # caps with chord radius below 2**-30 share one size class
 
 
 def _face_neighbours(F: np.ndarray, n: int) -> np.ndarray:
@@ -47,6 +50,29 @@ def _face_neighbours(F: np.ndarray, n: int) -> np.ndarray:
     return result.reshape(3, m).T
 
 
+def _twin_finder(F: np.ndarray, n: int):
+    """``across(f, i)``: the face across the edge opposite corner ``i`` of faces ``f`` (-1 if none).
+
+    A sparse ``(n, n)`` matrix of directed edges -> owning face (built by counting sort,
+    O(m)) answers only the look-ups the walk needs; when a directed edge repeats
+    (non-manifold or inconsistently oriented meshes) the full :func:`_face_neighbours`
+    table is used instead.
+    """
+    m = F.shape[0]
+    src = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])  # edge opposite corner 0, 1, 2
+    dst = np.concatenate([F[:, 2], F[:, 0], F[:, 1]])
+    owner = sparse.csr_array((np.tile(np.arange(1, m + 1, dtype=np.int64), 3), (src, dst)), shape=(n, n))
+    if owner.nnz != 3 * m:  # a directed edge repeats: summed owners would be wrong
+        table = _face_neighbours(F, n)
+        return lambda f, i: table[f, i]
+    nxt, prv = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+    def across(f, i):
+        return np.asarray(owner[F[f, prv[i]], F[f, nxt[i]]], dtype=np.int64).reshape(-1) - 1
+
+    return across
+
+
 def _unit_rows(X: np.ndarray, what: str) -> np.ndarray:
     X = np.asarray(X)
     if X.ndim != 2 or X.shape[1] != 3 or not (np.issubdtype(X.dtype, np.floating) or np.issubdtype(X.dtype, np.integer)):
@@ -78,6 +104,77 @@ def radial_barycentrics(S: np.ndarray, F: np.ndarray, face: np.ndarray, Q: np.nd
     return w / np.where(total == 0, 1.0, total)
 
 
+def _cap_radii(A: np.ndarray, B: np.ndarray, C: np.ndarray, centres: np.ndarray, tolerance: float) -> np.ndarray:
+    """Chord radius around each centre outside which no direction can pass a face's test.
+
+    A direction ``q`` passes the test of face ``(a, b, c)`` when ``q = s (alpha a + beta b +
+    gamma c)`` with ``s > 0``, ``alpha + beta + gamma = 1`` and every weight ``>= -tau``. With
+    ``r`` the largest chord from the (unit) centre ``z`` to a corner (``a . z >= 1 - r**2/2``
+    ...) and ``N <= 2 tau`` the sum of the negative weights: ``q . z >= 1 - (1 + N) r**2 / 2``
+    and ``|q| <= 1 + 2 N (1 + N) r**2`` (corners are at most ``2 r`` apart), so the chord
+    from ``q / |q|`` to ``z`` is at most ``r sqrt((1 + 2 tau) (1 + 8 tau))`` -- as long as
+    ``(1 + 2 tau) r**2 / 2 < 1``; larger faces get radius 3 (the whole sphere). 1e-12 is
+    added for rounding.
+    """
+    r2 = np.maximum.reduce([((X - centres) ** 2).sum(axis=1) for X in (A, B, C)])
+    tau = max(float(tolerance), 0.0)
+    radius = np.sqrt(r2 * (1.0 + 2.0 * tau) * (1.0 + 8.0 * tau)) + 1e-12
+    return np.where((1.0 + 2.0 * tau) * r2 / 2.0 < 1.0 - 1e-9, radius, 3.0)
+
+
+def _cap_search(Q, centroids, radius, usable, score_pairs):
+    """Best face per query among all faces whose cap (``centroids``, chord ``radius``) holds it.
+
+    Faces are grouped by radius in powers of two (below ``2**_SMALLEST_CLASS`` together); per
+    group one ``cKDTree`` pair search (``count_neighbors`` first, so a group that would exceed
+    the remaining budget is skipped, and large groups are split to bound memory) lists the
+    (query, face) pairs within the group's largest radius, which are filtered by each face's
+    own radius and scored with ``score_pairs(query_rows, faces)``. Groups go smallest first.
+
+    Returns
+    -------
+    face : (P,) int64
+        Best face per query (``m`` when no face's cap holds it); ties: the lower face index.
+    score : (P,) float64
+    pairs : int
+        Pairs scored.
+    exhaustive : bool
+        False when a group was skipped for the budget.
+    """
+    m = centroids.shape[0]
+    win_face = np.full(Q.shape[0], m, dtype=np.int64)
+    win_score = np.full(Q.shape[0], -np.inf)
+    usable = np.flatnonzero(usable)
+    size_class = np.clip(np.floor(np.log2(radius[usable])).astype(np.int64), _SMALLEST_CLASS, None)
+    query_tree = cKDTree(Q)
+    budget, pairs, exhaustive = int(_SEARCH_BUDGET), 0, True
+    for cls in np.unique(size_class):
+        members = usable[size_class == cls]
+        reach = float(radius[members].max())
+        count = int(query_tree.count_neighbors(cKDTree(centroids[members]), reach))
+        if count == 0:
+            continue
+        if count > budget:
+            exhaustive = False
+            continue
+        budget -= count
+        for group in np.array_split(members, -(-count // _TEST_CHUNK)):
+            found = query_tree.sparse_distance_matrix(cKDTree(centroids[group]), reach, output_type="ndarray")
+            fi = group[found["j"]]
+            inside = found["v"] <= radius[fi]
+            qi, fi = found["i"][inside], fi[inside]
+            if qi.size == 0:
+                continue
+            pairs += int(qi.size)
+            score = score_pairs(qi, fi)
+            order = np.lexsort((fi, -score, qi))  # per query: largest score, then lowest face
+            first = order[np.r_[True, qi[order][1:] != qi[order][:-1]]]
+            qi, fi, score = qi[first], fi[first], score[first]
+            better = (score > win_score[qi]) | ((score == win_score[qi]) & (fi < win_face[qi]))
+            win_face[qi[better]], win_score[qi[better]] = fi[better], score[better]
+    return win_face, win_score, pairs, exhaustive
+
+
 def locate_on_sphere(
     S: np.ndarray,
     F: np.ndarray,
@@ -88,15 +185,44 @@ def locate_on_sphere(
 ) -> tuple[np.ndarray, np.ndarray]:
     """For each direction, the spherical triangle whose cone from the origin contains it.
 
-    Each query starts at the face with the nearest (normalized) centroid (``cKDTree``) and
-    walks, vectorized, at most 256 steps across the edge opposite its most negative
-    barycentric. Queries the walk does not place test their ``k`` nearest centroids, ``k``
-    growing 16, 64, 256, 1024, and the last few (at most 2e8 query-face tests) every face. A face contains ``q`` when ``q`` is in front of it and its
-    radial barycentrics are all ``>= -tolerance`` (points on edges and vertices are found by
-    either neighbour).
-    Queries no candidate contains (folded or degenerate parameterizations) get the candidate
-    with the largest smallest barycentric, clamped to ``>= 0`` and renormalized; they are
-    counted as ``unlocated``.
+    A face contains ``q`` when ``q`` is in front of it and its radial barycentrics are all
+    ``>= -tolerance`` (points on edges and vertices are found by either neighbour). Three
+    stages, each only for the queries the previous ones did not place:
+
+    1. start at the face with the nearest (normalized) centroid (``cKDTree``) and walk,
+       vectorized, across the edge opposite the most negative barycentric, at most 256
+       steps. A walk also stops when it leaves the mesh (boundary, back-facing face) or
+       comes back to a face it visited before (Brent's cycle detection). The next face
+       depends only on the query and the current face, so a walk that repeats a face
+       loops forever without a hit; stopping it loses nothing. On folded maps most walks
+       end like this after 2 or 3 steps.
+    2. test the 16 nearest centroids (cheap, and it gives nearby best candidates).
+    3. exhaustive bounding-cap search. Each face gets a cap around its normalized
+       centroid (chord radius from :func:`_cap_radii`, padded for ``tolerance``), and it
+       is proven that no direction outside the cap passes that face's test. The faces
+       are grouped by radius in powers of two; per group one ``cKDTree`` pair search
+       lists every (query, face) pair with the query inside the face's cap, and all
+       those pairs are tested.
+
+    Rule for stopping: a query is declared uncontained only after stage 3 tested every face
+    that can contain it. The answer is exact on bijective and on folded maps alike, so
+    nothing depends on guessing from the fraction of unplaced queries whether the map
+    is folded. A bijective map with a few hard queries (skinny triangles around a dense
+    cluster) gets the same containing faces a brute-force pass would find. Stage 3 costs
+    one test per pair. That is the pending queries times the mean number of caps holding
+    a point (about the area-weighted ratio of cap area to triangle area, times the fold
+    multiplicity), not ``queries x faces``: uncovered directions of a folded map lie in
+    almost no cap. Only maps whose faces are huge get close to quadratic, so the search is
+    bounded. Size groups go smallest first, and a group whose pairs would exceed the
+    remaining budget (2e7 tests) is skipped; ``diagnostics["exhaustive"]`` is then
+    ``False``.
+
+    Uncontained queries get the candidate with the largest smallest barycentric among
+    the faces they tested (the walk's faces, the 16 nearest centroids and every face
+    whose cap holds them), clamped to ``>= 0`` and renormalized. If none of them faces the
+    query, they get the nearest centroid's face. They are counted as ``unlocated``. Results
+    are deterministic and depend on each query alone: ties go to the earlier stage, then
+    (stage 3) to the lower face index.
 
     Parameters
     ----------
@@ -109,8 +235,12 @@ def locate_on_sphere(
     tolerance : float
         Slack on the barycentrics.
     diagnostics : dict, optional
-        Filled with ``unlocated`` (int), ``walk_steps`` and ``max_candidates`` (largest
-        ``k`` used by the fallback search, 1 if none was needed).
+        Filled with ``unlocated`` (int), ``unlocated_index`` (those queries, increasing),
+        ``walk_steps`` (steps of the longest walk),
+        ``tests`` (query x face containment tests, all stages), ``searched`` (queries
+        that reached stage 3), ``search_pairs`` (pairs tested there) and ``exhaustive``
+        (``False`` when the budget cut stage 3 short, so some ``unlocated`` queries may
+        be contained after all).
 
     Returns
     -------
@@ -131,89 +261,117 @@ def locate_on_sphere(
     F = F.astype(np.int64)
     if F.min() < 0 or F.max() >= S.shape[0]:
         raise ValueError(f"F indexes vertices outside 0..{S.shape[0] - 1}")
-    A, B, C = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
-    BC, CA, AB = np.cross(B, C), np.cross(C, A), np.cross(A, B)
-    orientation = np.sign(np.einsum("ij,ij->i", A, BC))
-    centroids = A + B + C
-    lengths = np.linalg.norm(centroids, axis=1, keepdims=True)
-    centroids = centroids / np.where(lengths == 0, 1.0, lengths)
-    tree = cKDTree(centroids, balanced_tree=False, compact_nodes=False)
-
     N, m = Q.shape[0], F.shape[0]
+    # componentwise (no (m, 3) temporaries): normals[f] = (b x c, c x a, a x b) of face f
+    Sx, Sy, Sz = S[:, 0], S[:, 1], S[:, 2]
+    ax, ay, az = Sx[F[:, 0]], Sy[F[:, 0]], Sz[F[:, 0]]
+    bx, by, bz = Sx[F[:, 1]], Sy[F[:, 1]], Sz[F[:, 1]]
+    cx, cy, cz = Sx[F[:, 2]], Sy[F[:, 2]], Sz[F[:, 2]]
+    normals = np.empty((m, 9))
+    for col, (ux, uy, uz, vx, vy, vz) in enumerate(
+        [(bx, by, bz, cx, cy, cz), (cx, cy, cz, ax, ay, az), (ax, ay, az, bx, by, bz)]
+    ):
+        normals[:, 3 * col] = uy * vz - uz * vy
+        normals[:, 3 * col + 1] = uz * vx - ux * vz
+        normals[:, 3 * col + 2] = ux * vy - uy * vx
+    orientation = np.sign(ax * normals[:, 0] + ay * normals[:, 1] + az * normals[:, 2])
+    centroids = np.stack([ax + bx + cx, ay + by + cy, az + bz + cz], axis=1)
+    lengths = np.linalg.norm(centroids, axis=1, keepdims=True)
+    centroids /= np.where(lengths == 0, 1.0, lengths)
+    tree = cKDTree(centroids, balanced_tree=False, compact_nodes=False)
+    Qx, Qy, Qz = (np.ascontiguousarray(Q[:, i]) for i in range(3))
+
     face = np.full(N, -1, dtype=np.int64)
     bary = np.zeros((N, 3))
     best_face = np.zeros(N, dtype=np.int64)
     best_score = np.full(N, -np.inf)
+    tests = 0
 
-    def test(pending, f):
-        """Barycentrics of Q[pending] in faces f; records hits and the best candidates."""
-        q = Q[pending]
-        w = np.stack(
-            [np.einsum("ij,ij->i", q, BC[f]), np.einsum("ij,ij->i", q, CA[f]), np.einsum("ij,ij->i", q, AB[f])],
-            axis=1,
-        )
-        total = w.sum(axis=1)
+    def scores(rows, f):
+        """Barycentrics of Q[rows] in faces f and their score (smallest one, -inf if behind)."""
+        n = normals[f]
+        qx, qy, qz = Qx[rows], Qy[rows], Qz[rows]
+        w0 = qx * n[:, 0] + qy * n[:, 1] + qz * n[:, 2]
+        w1 = qx * n[:, 3] + qy * n[:, 4] + qz * n[:, 5]
+        w2 = qx * n[:, 6] + qy * n[:, 7] + qz * n[:, 8]
+        total = w0 + w1 + w2
         front = total * orientation[f] > 0
-        b = w / np.where(total == 0, 1.0, total)[:, None]
-        score = np.where(front, b.min(axis=1), -np.inf)
-        better = score > best_score[pending]
-        best_score[pending[better]] = score[better]
-        best_face[pending[better]] = f[better]
-        hit = score >= -tolerance
-        face[pending[hit]] = f[hit]
-        bary[pending[hit]] = b[hit]
-        return hit, b, front
+        total[total == 0] = 1.0
+        b = np.stack([w0 / total, w1 / total, w2 / total], axis=1)
+        smallest = np.minimum(np.minimum(b[:, 0], b[:, 1]), b[:, 2])
+        return b, np.where(front, smallest, -np.inf), front
+
+    def record(rows, f, b, score):
+        """Keep strictly better candidates; place the rows whose better score passes (hits)."""
+        better = score > best_score[rows]
+        best_score[rows[better]] = score[better]
+        best_face[rows[better]] = f[better]
+        hit = better & (score >= -tolerance)
+        face[rows[hit]] = f[hit]
+        bary[rows[hit]] = b[hit]
+        return hit
 
     # 1. nearest centroid, then walk across the edge opposite the most negative barycentric
-    neighbours = _face_neighbours(F, S.shape[0])
     _, current = tree.query(Q, k=1)
     current = np.asarray(current, dtype=np.int64).reshape(N)
     best_face[:] = current  # fallback when no candidate even faces the query
     pending = np.arange(N)
+    across = None
     walked = 0
-    for _ in range(_WALK_STEPS):
-        if pending.size == 0:
-            break
-        hit, b, front = test(pending, current)
+    stopped = []  # queries whose walk ended unplaced
+    checkpoint, power, since = current, 1, 0  # Brent: compare with the face at the last power of 2
+    while pending.size:
+        b, score, front = scores(pending, current)
+        tests += pending.size
+        hit = record(pending, current, b, score)
         walked += 1
-        step = neighbours[current, np.argmin(b, axis=1)]
-        go_on = ~hit & front & (step >= 0)
-        pending, current = pending[go_on], step[go_on]
-    pending = np.flatnonzero(face < 0)
-
-    # 2. what the walk did not place: k nearest centroids, k growing
-    used_k = 1
-    for k in _K_SCHEDULE:
-        if pending.size == 0:
+        go_on = ~hit & front
+        if walked >= _WALK_STEPS or not go_on.any():
+            stopped.append(pending[~hit])
             break
-        k = min(k, m)
-        used_k = k
-        _, cand = tree.query(Q[pending], k=k)
-        cand = np.asarray(cand, dtype=np.int64).reshape(pending.size, k)
-        for col in range(k):
-            if pending.size == 0:
-                break
-            hit, _, _ = test(pending, cand[:, col])
-            keep = ~hit
-            pending, cand = pending[keep], cand[keep]
-        if k == m:
-            break
+        if across is None:
+            across = _twin_finder(F, S.shape[0])
+        step = across(current, np.argmin(b, axis=1))
+        go_on &= (step >= 0) & (step != checkpoint)
+        stopped.append(pending[~hit & ~go_on])
+        pending, current, checkpoint = pending[go_on], step[go_on], checkpoint[go_on]
+        since += 1
+        if since == power:
+            checkpoint, power, since = current, 2 * power, 0
+    pending = np.sort(np.concatenate(stopped)) if stopped else np.empty(0, dtype=np.int64)
 
-    # 3. the very few left (skinny triangles next to dense clusters): test every face
-    if pending.size and pending.size * m <= _BRUTE_FORCE_BUDGET:
-        rows = max(1, _BRUTE_FORCE_CHUNK // m)
+    # 2. what the walk did not place: the k nearest centroids, all at once (in chunks)
+    k = min(int(_NEAREST_CANDIDATES), m)
+    if pending.size and k > 0:
         still = []
-        for start in range(0, pending.size, rows):
-            chunk = pending[start : start + rows]
-            q = Q[chunk]
-            w0, w1, w2 = q @ BC.T, q @ CA.T, q @ AB.T  # (chunk, m)
-            total = w0 + w1 + w2
-            front = total * orientation[None, :] > 0
-            smallest = np.minimum(np.minimum(w0, w1), w2) / np.where(total == 0, 1.0, total)
-            best = np.argmax(np.where(front, smallest, -np.inf), axis=1)
-            hit, _, _ = test(chunk, best)
+        for start in range(0, pending.size, max(1, _TEST_CHUNK // k)):
+            chunk = pending[start:start + max(1, _TEST_CHUNK // k)]
+            _, cand = tree.query(Q[chunk], k=k)
+            cand = np.asarray(cand, dtype=np.int64).reshape(chunk.size, k)
+            b, score, _ = scores(np.repeat(chunk, k), cand.reshape(-1))
+            tests += chunk.size * k
+            pick = np.argmax(score.reshape(chunk.size, k), axis=1)  # first (nearest) of the best
+            take = np.arange(chunk.size) * k + pick
+            hit = record(chunk, cand[np.arange(chunk.size), pick], b[take], score[take])
             still.append(chunk[~hit])
         pending = np.concatenate(still)
+
+    # 3. exhaustive search over every face whose bounding cap holds the query
+    searched = int(pending.size)
+    search_pairs = 0
+    exhaustive = True
+    if pending.size and _CAP_SEARCH:
+        radius = _cap_radii(S[F[:, 0]], S[F[:, 1]], S[F[:, 2]], centroids, tolerance)
+        win_face, win_score, search_pairs, exhaustive = _cap_search(
+            Q[pending], centroids, radius, orientation != 0, lambda qi, fi: scores(pending[qi], fi)[1]
+        )
+        tests += search_pairs
+        found = np.flatnonzero(win_face < m)
+        b, score, _ = scores(pending[found], win_face[found])
+        tests += found.size
+        record(pending[found], win_face[found], b, score)
+        pending = pending[face[pending] < 0]
+
     unlocated = int(pending.size)
     if unlocated:
         f = best_face[pending]
@@ -225,6 +383,10 @@ def locate_on_sphere(
         bary[pending] = b
     if diagnostics is not None:
         diagnostics["unlocated"] = unlocated
-        diagnostics["max_candidates"] = int(used_k)
+        diagnostics["unlocated_index"] = pending.astype(np.int64)  # which queries, increasing
         diagnostics["walk_steps"] = int(walked)
+        diagnostics["tests"] = int(tests)
+        diagnostics["searched"] = searched
+        diagnostics["search_pairs"] = search_pairs
+        diagnostics["exhaustive"] = bool(exhaustive)
     return face, bary

@@ -74,6 +74,11 @@ class SphericalSampling:
         ``hierarchy.faces[level]``) holding its spherical position ``S_i``.
     vertex_bary : (n, 3) float64
         Its barycentrics there.
+    contained : (N,) bool
+        False for samples whose direction no spherical triangle contains (a folded,
+        non-bijective map: the directions through a torus's hole). Such a sample sits on the
+        best candidate triangle, but what the surface shows there belongs to another
+        direction: the watermark treats it as an erasure.
     V : (n, 3) float64
         The original mesh vertices.
     F : (m, 3) int64
@@ -101,6 +106,11 @@ class SphericalSampling:
     S: np.ndarray
     name: str = "mesh"
     diagnostics: dict = dataclasses.field(default_factory=dict)
+    contained: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.contained is None:
+            self.contained = np.ones(self.Q.shape[0], dtype=bool)
 
     @property
     def hierarchy_key(self) -> tuple[str, int]:
@@ -230,6 +240,8 @@ def sample_surface(
     t1 = time.perf_counter()
     d_samples: dict = {}
     face, bary = locate_on_sphere(S, F, Q, diagnostics=d_samples)
+    contained = np.ones(Q.shape[0], dtype=bool)
+    contained[d_samples["unlocated_index"]] = False
     t2 = time.perf_counter()
     P = _interpolate(V, F[face], bary)
     Nv = vertex_normals(V, F)
@@ -280,6 +292,7 @@ def sample_surface(
         S=S,
         name=str(name),
         diagnostics=diagnostics,
+        contained=contained,
     )
 
 

@@ -306,18 +306,18 @@ def _dual_areas_cached(base: str, level: int, j: int) -> np.ndarray:
     return _readonly(vertex_dual_areas(h.vertices[: h.counts[j]], h.faces[j]))
 
 
-def _radial_weights(Q: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    """Radial barycentrics of directions ``Q (..., 3)`` in triangles ``tri (..., 3, 3)``."""
-    a, b, c = tri[..., 0, :], tri[..., 1, :], tri[..., 2, :]
-    w = np.stack(
-        [np.einsum("...j,...j->...", Q, np.cross(b, c)),
-         np.einsum("...j,...j->...", Q, np.cross(c, a)),
-         np.einsum("...j,...j->...", Q, np.cross(a, b))],
-        axis=-1,
-    )
-    total = w.sum(axis=-1, keepdims=True)
-    # behind the triangle (or degenerate): make every weight very negative
-    return np.where(total > 0, w / np.where(total > 0, total, 1.0), -np.inf)
+def _triple_products(qx, qy, qz, Vx, Vy, Vz, iu, iv, iw):
+    """``q . (v x w), q . (w x u), q . (u x v)`` for corner indices ``iu, iv, iw`` (componentwise).
+
+    Two cross products instead of three: with ``p = q x v`` and ``r = q x w``,
+    ``q . (v x w) = w . p``, ``q . (w x u) = u . r`` and ``q . (u x v) = -u . p``.
+    """
+    ux, uy, uz = Vx[iu], Vy[iu], Vz[iu]
+    vx, vy, vz = Vx[iv], Vy[iv], Vz[iv]
+    wx, wy, wz = Vx[iw], Vy[iw], Vz[iw]
+    px, py, pz = qy * vz - qz * vy, qz * vx - qx * vz, qx * vy - qy * vx
+    rx, ry, rz = qy * wz - qz * wy, qz * wx - qx * wz, qx * wy - qy * wx
+    return wx * px + wy * py + wz * pz, ux * rx + uy * ry + uz * rz, -(ux * px + uy * py + uz * pz)
 
 
 def locate_in_hierarchy(
@@ -325,10 +325,12 @@ def locate_in_hierarchy(
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Triangle of ``hierarchy.faces[level]`` whose cone holds each direction, by descent.
 
-    The four children of face ``t`` of level ``j`` (``m_j`` faces) are faces ``t, m_j + t,
+    The base face is the one with the nearest centre (the base is a regular polyhedron, so
+    its spherical faces are exactly the spherical Voronoi cells of their centres). The four
+    children of face ``t`` of level ``j`` (``m_j`` faces) are faces ``t, m_j + t,
     2 m_j + t, 3 m_j + t`` of level ``j + 1`` and tile its spherical triangle exactly (new
-    vertices sit on the geodesic edge midpoints), so each query tests the base faces once
-    and then, per level, the three inner edges of the centre child (3 dot products).
+    vertices sit on the geodesic edge midpoints), so per level each query tests the three
+    inner edges of the centre child (3 triple products, computed componentwise).
 
     Parameters
     ----------
@@ -354,33 +356,29 @@ def locate_in_hierarchy(
     if Q.ndim != 2 or Q.shape[1] != 3:
         raise ValueError(f"Q must be (N, 3), got {Q.shape}")
     V = hierarchy.vertices
-    base_tri = V[hierarchy.faces[0]]
-    a, b, c = base_tri[:, 0], base_tri[:, 1], base_tri[:, 2]
-    normals = np.stack([np.cross(b, c), np.cross(c, a), np.cross(a, b)], axis=1)  # (m0, 3, 3)
-    w0, w1, w2 = (Q @ normals[:, i, :].T for i in range(3))  # (N, m0) each
-    total = w0 + w1 + w2
-    smallest = np.minimum(np.minimum(w0, w1), w2)
-    score = np.where(total > 0, smallest / np.where(total > 0, total, 1.0), -np.inf)
-    face = np.argmax(score, axis=1).astype(np.int64)
+    Vx, Vy, Vz = V[:, 0], V[:, 1], V[:, 2]
+    qx, qy, qz = (np.ascontiguousarray(Q[:, i]) for i in range(3))
+    centres = V[hierarchy.faces[0]].sum(axis=1)
+    face = np.argmax(Q @ (centres / np.linalg.norm(centres, axis=1, keepdims=True)).T, axis=1).astype(np.int64)
     # children of (a, b, c): 0 = (a, mab, mca), 1 = (b, mbc, mab), 2 = (c, mca, mbc),
     # 3 = (mab, mbc, mca). The centre's weight opposite mab / mbc / mca is negative when q is
     # beyond the centre's edge towards corner c / a / b.
-    beyond = np.array([2, 0, 1])
+    beyond = np.array([2, 0, 1], dtype=np.int64)
     for j in range(level):
         m = hierarchy.faces[j].shape[0]
-        centre = V[hierarchy.faces[j + 1][3 * m + face]]
-        mab, mbc, mca = centre[:, 0], centre[:, 1], centre[:, 2]
-        s0 = np.einsum("ij,ij->i", Q, np.cross(mbc, mca))
-        s1 = np.einsum("ij,ij->i", Q, np.cross(mca, mab))
-        s2 = np.einsum("ij,ij->i", Q, np.cross(mab, mbc))
-        worst = np.where(s1 < s0, 1, 0)
+        centre = hierarchy.faces[j + 1][3 * m:]
+        s0, s1, s2 = _triple_products(qx, qy, qz, Vx, Vy, Vz, centre[face, 0], centre[face, 1], centre[face, 2])
+        worst = (s1 < s0).astype(np.int64)
         worst_value = np.minimum(s0, s1)
-        worst = np.where(s2 < worst_value, 2, worst)
-        worst_value = np.minimum(worst_value, s2)
+        worst[s2 < worst_value] = 2
+        np.minimum(worst_value, s2, out=worst_value)
         child = np.where(worst_value < 0, beyond[worst], 3)
-        face = face + m * child
-    tri = V[hierarchy.faces[level][face]]
-    bary = _radial_weights(Q, tri)
+        face += m * child
+    corners = hierarchy.faces[level][face]
+    w = np.stack(_triple_products(qx, qy, qz, Vx, Vy, Vz, corners[:, 0], corners[:, 1], corners[:, 2]), axis=1)
+    total = w.sum(axis=1, keepdims=True)
+    # behind the triangle (or degenerate): make every weight very negative
+    bary = np.where(total > 0, w / np.where(total > 0, total, 1.0), -np.inf)
     bad = ~(bary.min(axis=1) >= -tolerance)
     unlocated = int(bad.sum())
     if unlocated:

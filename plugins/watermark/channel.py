@@ -69,6 +69,8 @@ class Channel:
         fine = np.asarray(H.faces[sampling.level], dtype=np.int64)
         to_v = _interpolation_matrix(fine[sampling.vertex_face], sampling.vertex_bary, sampling.n_samples)
         to_s = _interpolation_matrix(sampling.F[sampling.face], sampling.bary, sampling.V.shape[0])
+        # samples no triangle contains are erasures: they read nothing
+        to_s = sp.diags(np.asarray(sampling.contained, dtype=np.float64)) @ to_s
         diag = float(np.linalg.norm(sampling.V.max(0) - sampling.V.min(0)))
         return cls(to_v, to_s, sampling.normals, vertex_areas(sampling.V, sampling.F), diag)
 

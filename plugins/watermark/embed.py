@@ -42,7 +42,8 @@ class WatermarkRecord:
 
     Arrays: ``V``, ``F`` (the prepared reference mesh), ``sample_face``, ``sample_bary`` (where
     each sphere sample sits on the reference surface), ``normals`` (unit normals there),
-    ``carriers`` / ``amplitude`` / ``weight`` (the carrier plan).
+    ``carriers`` / ``amplitude`` / ``weight`` (the carrier plan), ``sample_contained`` (0 for
+    samples of a folded map that no triangle contains: erasures; absent in older records).
     """
 
     header: dict
@@ -57,6 +58,12 @@ class WatermarkRecord:
     @property
     def salt(self) -> bytes:
         return bytes.fromhex(self.header["salt"])
+
+    def sample_contained(self) -> np.ndarray:
+        """``(N,) bool``: False for the samples extraction treats as erasures."""
+        if "sample_contained" in self.arrays:
+            return np.asarray(self.arrays["sample_contained"]).astype(bool)
+        return np.ones(np.asarray(self.arrays["sample_face"]).shape[0], dtype=bool)
 
     def sample_points(self) -> np.ndarray:
         V, F = self.arrays["V"], self.arrays["F"]
@@ -131,6 +138,7 @@ def _sampling_arrays(sampling: SphericalSampling) -> dict:
         "sample_face": np.ascontiguousarray(sampling.face, dtype="<i8"),
         "sample_bary": np.ascontiguousarray(sampling.bary, dtype="<f8"),
         "normals": np.ascontiguousarray(sampling.normals, dtype="<f8"),
+        "sample_contained": np.ascontiguousarray(sampling.contained, dtype="u1"),
     }
 
 

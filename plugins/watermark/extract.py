@@ -129,6 +129,8 @@ def read_suspect(V: np.ndarray, F: np.ndarray, record: WatermarkRecord, *, erasu
     P = record.sample_points()
     normals = np.asarray(a["normals"])
     m, valid, C = measure_normal_displacement(P, normals, V, F, max_distance=erasure_rel * diag)
+    valid &= record.sample_contained()
+    m[~valid] = 0.0
     host_steps = 0
     if host_search and valid.any():
         Vr, Fr = np.asarray(a["V"]), np.asarray(a["F"])

@@ -117,9 +117,10 @@ def _read_back(marked: E.Marked, disp: np.ndarray, key: str):
     corners = np.asarray(a["F"])[np.asarray(a["sample_face"])]
     bary = np.asarray(a["sample_bary"])
     moved = np.einsum("ij,ijk->ik", bary, disp[corners])
-    field = np.einsum("ij,ij->i", moved, np.asarray(a["normals"]))
+    contained = rec.sample_contained()
+    field = np.where(contained, np.einsum("ij,ij->i", moved, np.asarray(a["normals"])), 0.0)
     P = rec.sample_points()
-    reading = Reading(field, np.ones(field.shape[0], dtype=bool), P + moved, 0, 0.0)
+    reading = Reading(field, contained, P + moved, 0, float(1.0 - contained.mean()))
     det, bits, crc_ok, _, code = decode_reading(reading, rec, key, bits_in=marked.payload.bits)
     p_value, log10_p = combined_p_value(det, crc_ok, int(code.crc_width))
     return Extraction(True, bool(p_value < 1e-6), p_value, log10_p, float(det.z), bits.astype(np.int8), None,

@@ -25,12 +25,12 @@ from tests.robustness.helpers import (
 )
 
 
-def _embed_args(path: Path, out: Path, *extra: str) -> tuple:
-    return ("embed", path, "-o", out, "--key", KEY, "--message", "hi", *extra)
+def _embed_args(path: Path, out: Path, *extra: str, key: str = KEY) -> tuple:
+    return ("embed", path, "-o", out, "--key", key, "--message", "hi", *extra)
 
 
-def _embed(path: Path, out: Path, *extra: str):
-    return cli(*_embed_args(path, out, *extra))
+def _embed(path: Path, out: Path, *extra: str, key: str = KEY):
+    return cli(*_embed_args(path, out, *extra, key=key))
 
 
 # ------------------------------------------------------------------------------ unreadable files
@@ -277,9 +277,13 @@ def test_handle_embed_with_radial_works(torus_file, tmp_path):
     assert V.shape == (4608, 3) and F.shape == (9216, 3)
 
 
-def test_handle_radial_mark_is_extracted(torus_file, tmp_path):
-    assert _embed(torus_file, tmp_path / "o.ply", "--set", "parameterizer=radial").returncode == 0
-    ext = cli("extract", tmp_path / "o.ply", "--record", tmp_path / "o.mmrec", "--key", KEY)
+@pytest.mark.parametrize("key", [KEY, "torus-key-0", "torus-key-3"])
+def test_handle_radial_mark_is_extracted(torus_file, tmp_path, key):
+    """Through registration: a torus fits its rotated poses about as well as the unmoved one (those
+    two other keys once registered to a rotation and lost the mark)."""
+    proc = _embed(torus_file, tmp_path / "o.ply", "--set", "parameterizer=radial", key=key)
+    assert proc.returncode == 0, proc.stderr
+    ext = cli("extract", tmp_path / "o.ply", "--record", tmp_path / "o.mmrec", "--key", key)
     assert ext.returncode == 0 and "DETECTED" in ext.stdout and "message: hi" in ext.stdout
 
 
