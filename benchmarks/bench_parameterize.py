@@ -2,11 +2,21 @@
 
 Run:  .venv/bin/python benchmarks/bench_parameterize.py [--repeats 3] [--methods cmcf,progressive]
                                                          [--no-scaling] [--models spot,horse]
+                                                         [--orders 3]
 
-Prints one row per (model, method): vertices, median seconds of ``repeats`` runs (the stage's own
+Prints one row per (model, method), each model as ``plugins.prepare.prepare_mesh`` leaves it (what
+the pipelines map): vertices, median seconds of ``repeats`` runs (the stage's own
 work: topology check excluded), flipped triangles, low_density_area, area_distortion,
-max_density_ratio; then time vs vertex count over 1:4-subdivided copies of spot (about 3k..190k
-vertices) with the log-log slope. The machine may be shared: medians, not minima.
+max_density_ratio; with ``--orders k`` also the worst flipped count and the range of
+low_density_area over ``k`` seeded face permutations with random corner rotations of the same
+surface (the hierarchy, hence the map, depends on the face order; the quality should not); then
+time vs vertex count over 1:4-subdivided copies of spot (about 3k..190k vertices) with the log-log
+slope. The machine may be shared: medians, not minima.
+
+Measured (prepared meshes, cmcf, low_density_area before -> after the mean value repair and the
+fine-level weights of progressive_sphere): spot 0.0000 -> 0.0000, cow 0.0138 -> 0.0041,
+bunny 0.0002 -> 0.0000, armadillo 0.0062 -> 0.0003, Stanford bunny 0.0016 -> 0.0000,
+horse 0.1055 -> 0.0001 (over face orders: 0.037-0.109 -> 0.0001-0.0002).
 """
 
 from __future__ import annotations
@@ -35,10 +45,6 @@ GOOD = ["spot.obj", "cow-libigl.obj", "bunny-libigl.obj", "armadillo-odedstein.o
 METHODS = {"cmcf": conformal_sphere, "progressive": progressive_sphere, "radial": radial_sphere}
 
 
-
-
-
-
 def read_mesh(path):
     from plugins.io import read_mesh as read
 
@@ -51,6 +57,15 @@ def filled(V, F):
 
     p = prepare_mesh(V, F)
     return p.V, p.F
+
+def reordered_faces(F, seed):
+    """A seeded face permutation of ``F`` with a random rotation of each face's corners (same
+    surface, same orientation)."""
+    rng = np.random.default_rng(seed)
+    G = np.asarray(F)[rng.permutation(len(F))]
+    shift = rng.integers(0, 3, len(G))
+    return np.ascontiguousarray(np.take_along_axis(G, (np.arange(3) + shift[:, None]) % 3, axis=1))
+
 
 def timed(fn, V, F, repeats):
     times, S = [], None
@@ -67,6 +82,7 @@ def main(argv=None):
     ap.add_argument("--methods", default="cmcf,progressive")
     ap.add_argument("--models", default=",".join(m[:-4] for m in GOOD))
     ap.add_argument("--no-scaling", action="store_true")
+    ap.add_argument("--orders", type=int, default=0, help="also map k other face orders per model")
     args = ap.parse_args(argv)
     methods = args.methods.split(",")
     print(f"{'model':24s} {'vertices':>8s} {'method':>12s} {'seconds':>8s} {'flipped':>7s} "
@@ -76,16 +92,23 @@ def main(argv=None):
         if not path.exists():
             print(f"{name:24s} (missing)")
             continue
-        V, F = read_mesh(path)
-        if name == "stanford-bunny":
-            V, F = filled(V, F)
+        V, F = filled(*read_mesh(path))  # what the pipelines map (the horse reoriented, holes filled)
         for method in methods:
             sec, S = timed(METHODS[method], V, F, args.repeats)
             d = parameterization_diagnostics(V, F, S)
             x = density_statistics(V, F, S)
             print(f"{name:24s} {len(V):8d} {method:>12s} {sec:8.2f} {d['flipped']:7d} "
-                  f"{d['low_density_area']:8.3f} {d['area_distortion']:7.2f} {x['max_density_ratio']:10.3g}",
+                  f"{d['low_density_area']:8.4f} {d['area_distortion']:7.2f} {x['max_density_ratio']:10.3g}",
                   flush=True)
+            if args.orders:
+                lows, flips = [], []
+                for seed in range(args.orders):
+                    G = reordered_faces(F, seed)
+                    e = parameterization_diagnostics(V, G, METHODS[method](V, G))
+                    lows.append(e["low_density_area"])
+                    flips.append(e["flipped"])
+                print(f"{'':24s} {args.orders:5d} face orders: flipped <= {max(flips)}, "
+                      f"low_density_area {min(lows):.4f} .. {max(lows):.4f}", flush=True)
     if args.no_scaling or not (MODELS / "spot.obj").exists():
         return
     import igl

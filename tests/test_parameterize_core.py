@@ -162,3 +162,93 @@ def test_inward_oriented_input_is_handled():
     S = conformal_sphere(V, Fin)
     d = parameterization_diagnostics(V, Fin, S)
     assert d["flipped"] == 0 and d["low_density_area"] == 0.0
+
+
+def _jittered_icosphere(levels=3, scale=0.01, seed=0):
+    V, F = icosphere(levels)
+    rng = np.random.default_rng(seed)
+    S = V + rng.normal(scale=scale, size=V.shape)
+    return V, F, S / np.linalg.norm(S, axis=1, keepdims=True)
+
+
+def test_mean_value_weights_reproduce_a_valid_map():
+    from plugins.parameterize.conformal import mean_value_weights, uniform_adjacency
+
+    _, F, S = _jittered_icosphere()
+    assert count_flipped(S, F) == 0
+    W = mean_value_weights(S, F)
+    A = uniform_adjacency(F, len(S))
+    assert np.array_equal(W.indptr, A.indptr) and np.array_equal(W.indices, A.indices)
+    assert (W.data > 0).all() and np.allclose(np.asarray(W.sum(axis=1)).ravel(), 1.0)
+    edge = np.median(np.linalg.norm(S[F[:, 0]] - S[F[:, 1]], axis=1))
+
+    def relaxed(M):
+        X = (M @ S) / np.asarray(M.sum(axis=1))
+        return X / np.linalg.norm(X, axis=1, keepdims=True)
+
+    # one Tutte step with these weights leaves every vertex (nearly) where it is, uniform weights
+    # move the jittered vertices by a quarter edge (measured 0.0012 vs 0.28 edges)
+    assert np.abs(relaxed(W) - S).max() < 0.01 * edge
+    assert np.abs(relaxed(A) - S).max() > 0.1 * edge
+
+
+def test_half_edge_slots_match_the_generic_path():
+    from plugins.parameterize.conformal import half_edge_slots, mean_value_weights, uniform_adjacency
+
+    _, F, S = _jittered_icosphere(2)
+    slots = half_edge_slots(F, len(S))
+    A = uniform_adjacency(F, len(S))
+    assert slots is not None and abs(slots.adjacency - A).max() == 0
+    assert np.array_equal(np.sort(slots.forward), np.arange(3 * len(F)))
+    assert np.array_equal(np.sort(slots.backward), np.arange(3 * len(F)))
+    assert abs(mean_value_weights(S, F, slots) - mean_value_weights(S, F)).max() < 1e-14
+    assert half_edge_slots(F[1:], len(S)) is None  # open: a half-edge without its twin
+    assert half_edge_slots(np.vstack([F, F[:1]]), len(S)) is None  # a repeated face
+
+
+def test_voronoi_mass_matches_libigl():
+    import igl
+
+    from plugins.parameterize.conformal import voronoi_mass
+
+    V, F = icosphere(3)
+    rng = np.random.default_rng(1)
+    V = V * np.array([1.0, 0.5, 1.5]) + rng.normal(scale=0.03, size=V.shape)  # obtuse triangles too
+    mass = voronoi_mass(V, F)
+    assert np.abs(mass - igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI).diagonal()).max() < 1e-14
+    area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1).sum()
+    assert mass.sum() == pytest.approx(area, rel=1e-12) and (mass > 0).all()
+
+
+def test_mean_value_untangle_repairs_a_fold_locally():
+    from plugins.parameterize.conformal import spherical_untangle
+
+    V, F = icosphere(3)
+    S0 = moebius_boost(V, np.array([0.0, 0.0, 0.6]))  # a valid map with a strong density gradient
+    v, u = F[0, 0], F[0, 1]
+    S = S0.copy()
+    S[v] = S0[v] + 2.5 * (S0[u] - S0[v])  # push a vertex across its neighbour
+    S[v] /= np.linalg.norm(S[v])
+    assert count_flipped(S, F) > 0
+    R = spherical_untangle(S, F, mean_value=True)
+    assert count_flipped(R, F) == 0
+    moved = np.abs(R - S).max(axis=1) > 0
+    assert moved[v] and moved.sum() < 30  # the fold and one ring around it (measured 13)
+    before = parameterization_diagnostics(V, F, S0)["area_distortion"]
+    assert parameterization_diagnostics(V, F, R)["area_distortion"] == pytest.approx(before, abs=0.01)
+
+
+def test_reweighted_tutte_starts_in_equilibrium_from_mean_value_weights():
+    from plugins.parameterize import reweighted_tutte
+    from plugins.parameterize.conformal import mean_value_weights
+
+    V, F = icosphere(3)
+    S0 = moebius_boost(V, np.array([0.0, 0.0, 0.6]))
+    # beta = 0: no reweighting, only the Jacobi sweeps with the start weights
+    kept = reweighted_tutte(S0, F, V, outer=3, inner=10, beta=0.0, center=False,
+                            initial_weights=mean_value_weights(S0, F))
+    uniform = reweighted_tutte(S0, F, V, outer=3, inner=10, beta=0.0, center=False)
+    # measured 0.028 vs 0.10: uniform weights pull the boosted map back towards the round one
+    assert np.abs(kept - S0).max() < 0.4 * np.abs(uniform - S0).max()
+    with pytest.raises(ValueError, match="initial_weights must be"):
+        reweighted_tutte(S0, F, V, initial_weights=mean_value_weights(S0[:-2], F[:10]))

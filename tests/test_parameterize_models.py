@@ -100,9 +100,10 @@ def test_radial_on_genus_one_reports():
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "name, max_low_density",
-    # measured: armadillo 0.006, filled stanford bunny 0.000, horse 0.037 (0.092 before the
-    # full-mesh scale-preserving candidate of progressive_sphere)
-    [("armadillo-odedstein.obj", 0.05), ("stanford-bunny.obj", 0.05), ("horse.obj", 0.05)],
+    # measured: armadillo 0.0003, filled stanford bunny 0.0000, horse 0.0001 (before the mean value
+    # repair and the fine-level weights of progressive_sphere: 0.006, 0.0016, 0.037 as read and
+    # 0.105 as prepared)
+    [("armadillo-odedstein.obj", 0.005), ("stanford-bunny.obj", 0.005), ("horse.obj", 0.005)],
 )
 def test_large_models_bijective(name, max_low_density):
     V, F = read_mesh(shared_model(name))
@@ -136,8 +137,45 @@ def test_scale_preserving_untangle_keeps_density():
     assert start["flipped"] > 0  # measured 39 folded faces, low-density area 0.004
     kept = parameterization_diagnostics(V, F, spherical_untangle(S, F, rings=0, length_power=2.0))
     uniform = parameterization_diagnostics(V, F, spherical_untangle(S, F))
-    assert kept["flipped"] == 0 and uniform["flipped"] == 0
-    # measured: kept 0.011, uniform 0.073
-    assert kept["low_density_area"] < 0.03
+    mean_value = parameterization_diagnostics(V, F, spherical_untangle(S, F, mean_value=True))
+    assert kept["flipped"] == 0 and uniform["flipped"] == 0 and mean_value["flipped"] == 0
+    # measured: kept 0.022, uniform 0.084, mean value 0.0007 (the start 0.0043 counts the folded
+    # faces as empty); area distortion 0.40, 0.71, 0.23 (start 0.32)
+    assert kept["low_density_area"] < 0.04
     assert kept["low_density_area"] < 0.5 * uniform["low_density_area"]
     assert kept["area_distortion"] < uniform["area_distortion"]
+    assert mean_value["low_density_area"] < min(0.005, 0.25 * kept["low_density_area"])
+    assert mean_value["area_distortion"] < min(kept["area_distortion"], start["area_distortion"])
+
+
+def _face_order_variants(F, seed=0):
+    """The same surface under other face orders: rotated corners, and a seeded face permutation
+    with random corner rotations."""
+    rng = np.random.default_rng(seed)
+    G = F[rng.permutation(len(F))]
+    shift = rng.integers(0, 3, len(G))
+    return {
+        "rotated": np.ascontiguousarray(np.roll(F, 1, axis=1)),
+        "permuted": np.ascontiguousarray(np.take_along_axis(G, (np.arange(3) + shift[:, None]) % 3, axis=1)),
+    }
+
+
+@pytest.mark.slow
+def test_horse_quality_does_not_depend_on_face_order():
+    """The horse's thin legs are where a spherical map starves; which of its triangles fold during
+    prolongation depends on the decimation, hence on the face order. Measured low-density area
+    before the fix: 0.105 as prepared, 0.037 as read, 0.059-0.109 for other orders; now
+    0.0001-0.0002 for all."""
+    from plugins.parameterize import conformal_sphere, parameterization_diagnostics
+
+    V_read, F_read = read_mesh(shared_model("horse.obj"))  # inward oriented
+    V, F = filled(V_read, F_read)  # as every pipeline maps it: reoriented, F_read[:, [0, 2, 1]]
+    variants = {"prepared": (V, F), "as read": (V_read, F_read)}
+    variants.update({name: (V, G) for name, G in _face_order_variants(F).items()})
+    results = {}
+    for name, (X, G) in variants.items():
+        results[name] = parameterization_diagnostics(X, G, conformal_sphere(X, G))
+    for name, d in results.items():
+        assert d["flipped"] == 0, name
+        assert d["low_density_area"] < 0.001, (name, d)  # measured 0.00007 .. 0.0002
+        assert d["area_distortion"] < 0.3, (name, d)  # measured 0.15 .. 0.19

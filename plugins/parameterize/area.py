@@ -6,9 +6,10 @@ Two methods:
   :mod:`.progressive`): iteratively reweighted spherical Tutte relaxation. Edge weights are
   multiplied by ``exp(-beta * log rho)`` each round (``rho`` = surface share / sphere share of a
   vertex star), so under-sampled regions get soft edges and expand. Weights are carried from level
-  to level. Measured: low-density area 0-1.4 % on spot, cow, bunny, armadillo, the filled Stanford
-  bunny; 3.7 % on the horse (see benchmarks/bench_parameterize.py), where the full-mesh level keeps
-  the prolonged map instead (see :func:`~.progressive.progressive_sphere`, ``finest_length_power``).
+  to level on the coarse levels; the finer ones start from the mean value weights of the
+  prolonged map (``initial_weights``, see :func:`~.progressive.progressive_sphere`). Measured
+  (benchmarks/bench_parameterize.py): low-density area 0-0.4 % on spot, cow, bunny, armadillo,
+  the filled Stanford bunny and the horse.
 * :func:`equalize_area`: a Moser / linearized Monge-Ampere flow, ``Laplace(phi) = log rho`` solved
   on the current sphere mesh, vertices moved along ``grad phi`` with a line search on
   ``sum a log(rho)^2`` and fold-safe step control (``area_method="flow"``). It works on moderate
@@ -22,20 +23,17 @@ Both keep every face's orientation or leave the few folds to
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
-from .diagnostics import orientation_signs
+from .diagnostics import corner_edges, cross_columns, orientation_signs
 
 __all__ = ["reweighted_tutte", "equalize_area", "vertex_log_density", "face_log_density", "unique_edges"]
 
 
 def _chordal_areas(S, F):
-    A = S[F[:, 0]]
-    B = S[F[:, 1]] - A
-    C = S[F[:, 2]] - A
-    x = B[:, 1] * C[:, 2] - B[:, 2] * C[:, 1]
-    y = B[:, 2] * C[:, 0] - B[:, 0] * C[:, 2]
-    z = B[:, 0] * C[:, 1] - B[:, 1] * C[:, 0]
+    _, b, c = corner_edges(S, F)
+    x, y, z = cross_columns(b, c)
     return 0.5 * np.sqrt(x * x + y * y + z * z)
 
 
@@ -207,9 +205,11 @@ def reweighted_tutte(
     inner: int = 30,
     beta: float = 0.5,
     center: bool = True,
+    center_every: int = 3,
     vertex_log_weights: np.ndarray | None = None,
     return_weights: bool = False,
     edges: np.ndarray | None = None,
+    initial_weights: sp.csr_matrix | None = None,
 ):
     """Area correction by iteratively reweighted spherical Tutte relaxation (the default).
 
@@ -217,10 +217,11 @@ def reweighted_tutte(
     contracts regions whose edges are stiff and lets regions with soft edges expand. Each outer
     iteration multiplies every edge weight by ``exp(-beta * u_edge)``, ``u`` the (centred) vertex
     log-density of :func:`vertex_log_density` (positive where the surface is under-sampled), then
-    runs ``inner`` damped Jacobi sweeps ``S <- normalize(S / 2 + W S / (2 deg))`` and a Möbius
-    centring with the surface areas as masses. Weights accumulate, so the under-sampled
-    protrusions keep expanding until their density matches; the transport is global on a coarse
-    level (a few hundred to a few thousand vertices) and local on finer ones (few sweeps).
+    runs ``inner`` damped Jacobi sweeps ``S <- normalize(S / 2 + W S / (2 deg))`` and (every
+    ``center_every`` rounds) a Möbius centring with the surface areas as masses. Weights
+    accumulate, so the under-sampled protrusions keep expanding until their density matches; the
+    transport is global on a coarse level (a few hundred to a few thousand vertices) and local on
+    finer ones (few sweeps).
     The result may contain a few folded triangles: run :func:`~.conformal.spherical_untangle`.
 
     Parameters
@@ -235,7 +236,11 @@ def reweighted_tutte(
     beta : float
         Reweighting rate.
     center : bool
-        Möbius-centre after each round.
+        Möbius-centre the map during the rounds.
+    center_every : int
+        Centre after every ``center_every``-th round and after the last (one Newton solve per
+        round costs as much as the rest of a round on small levels; the drift between two
+        centrings is small).
     vertex_log_weights : (n,) float64, optional
         Start weights: an edge starts at ``exp((q_i + q_j) / 2)`` (carried over from a coarser
         level so a finer level does not restart from uniform, compressing, Tutte weights).
@@ -244,6 +249,14 @@ def reweighted_tutte(
     edges : (e, 2) int64, optional
         The unique edges of ``F`` as :func:`unique_edges` returns them (computed when omitted;
         pass them to avoid recomputing on every call).
+    initial_weights : (n, n) scipy.sparse.csr_matrix, optional
+        Start weights per directed edge (``w_ij`` may differ from ``w_ji``), e.g. the
+        :func:`~.conformal.mean_value_weights` of ``S``: then ``S`` is (nearly) in equilibrium
+        at the start, and the rounds only move it where the density is wrong. This is what a
+        finer level of a hierarchy needs: the weights carried over from a coarser level
+        (``vertex_log_weights``) do not match the finer discretization, so the first sweeps
+        pull the prolonged map away from the coarse result and fold it. Overrides
+        ``vertex_log_weights`` and ``edges``.
 
     Returns
     -------
@@ -251,49 +264,66 @@ def reweighted_tutte(
     q : (n,) float64
         Only with ``return_weights``.
     """
-    import scipy.sparse as sp
-
     from .moebius import moebius_center, vertex_weights_from_faces
 
     S = np.array(S, dtype=float, copy=True)
     F = np.asarray(F, dtype=np.int64)
     n = len(S)
-    a = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    a = _chordal_areas(np.asarray(V, dtype=float), F)  # the surface areas (same formula)
     a = a / a.sum()
-    E = unique_edges(F, n) if edges is None else edges
-    rows = np.r_[E[:, 0], E[:, 1]]
-    cols = np.r_[E[:, 1], E[:, 0]]
-    # the sparsity pattern of W is fixed: build the CSR structure once and refill its values
-    pattern = sp.csr_matrix((np.arange(1, len(rows) + 1, dtype=float), (rows, cols)), shape=(n, n))
-    order = pattern.data.astype(np.int64) - 1  # CSR slot k holds directed edge order[k]
-    W = sp.csr_matrix((np.zeros(len(rows)), pattern.indices, pattern.indptr), shape=(n, n))
+    if initial_weights is not None:
+        W0 = sp.csr_matrix(initial_weights)
+        if W0.shape != (n, n):
+            raise ValueError(f"initial_weights must be ({n}, {n}), got {W0.shape}")
+        indptr, slot_col = W0.indptr, W0.indices
+        with np.errstate(divide="ignore"):
+            logw = np.log(np.maximum(W0.data, 1e-300))
+    else:
+        E = unique_edges(F, n) if edges is None else edges
+        rows = np.r_[E[:, 0], E[:, 1]]
+        cols = np.r_[E[:, 1], E[:, 0]]
+        # the sparsity pattern of W is fixed: build the CSR structure once and refill its values
+        pattern = sp.csr_matrix((np.arange(1, len(rows) + 1, dtype=float), (rows, cols)), shape=(n, n))
+        order = pattern.data.astype(np.int64) - 1  # CSR slot k holds directed edge order[k]
+        indptr, slot_col = pattern.indptr, pattern.indices
+        if vertex_log_weights is None:
+            logw = np.zeros(len(rows))
+        else:
+            q0 = np.asarray(vertex_log_weights, dtype=float)
+            logw = 0.5 * (q0[rows] + q0[cols])[order]
+    # one log weight per CSR slot (directed edge): row and column of every slot
+    slot_row = np.repeat(np.arange(n), np.diff(indptr))
     a_star = np.maximum(_star_sum(F, n, a), 1e-300)
     flat = F.ravel()
     log_a = np.log(np.maximum(a, 1e-300))
     a_vertex = vertex_weights_from_faces(F, n, a)  # the Möbius masses, spread to vertices once
-    if vertex_log_weights is None:
-        logw = np.zeros(len(E))
-    else:
-        q0 = np.asarray(vertex_log_weights, dtype=float)
-        logw = 0.5 * (q0[E[:, 0]] + q0[E[:, 1]])
-    for _ in range(outer):
+    # the sweep S <- S / 2 + D^-1 W S / 2 as one CSR matrix J with the diagonal stored too (one
+    # product per sweep); ``source[k]`` is the slot of W behind slot k of J, -1 on the diagonal
+    nnz = len(slot_row)
+    everything = np.arange(n)
+    mark = sp.csr_matrix((np.r_[np.arange(1, nnz + 1), -1 - everything].astype(float),
+                          (np.r_[slot_row, everything], np.r_[slot_col, everything])), shape=(n, n))
+    source = mark.data.astype(np.int64) - 1
+    off_diagonal = source >= 0
+    source = source[off_diagonal]
+    J = sp.csr_matrix((np.where(off_diagonal, 0.0, 0.5), mark.indices, mark.indptr), shape=(n, n))
+    for k in range(outer):
         # = vertex_log_density(S, F, a), with the constant star sums of ``a`` computed once
         s = _chordal_areas(S, F)
         lf = a * (log_a - np.log(np.maximum(s / s.sum(), 1e-300)))
         u = np.bincount(flat, weights=np.repeat(lf, 3), minlength=n)[:n] / a_star
         u -= u.mean()
-        logw -= beta * 0.5 * (u[E[:, 0]] + u[E[:, 1]])
+        logw -= beta * 0.5 * (u[slot_row] + u[slot_col])
         w = np.exp(logw - logw.max())
-        W.data = np.r_[w, w][order]
-        deg = np.asarray(W.sum(axis=1)).ravel()
-        half_inv_deg = (0.5 / deg)[:, None]
+        deg = np.bincount(slot_row, weights=w, minlength=n)
+        J.data[off_diagonal] = 0.5 * w[source] / deg[slot_row[source]]
         for _ in range(inner):
-            S = 0.5 * S + (W @ S) * half_inv_deg
+            S = J @ S
             S /= np.sqrt(np.einsum("ij,ij->i", S, S))[:, None]
-        if center:
+        if center and ((k + 1) % max(center_every, 1) == 0 or k == outer - 1):
             S = moebius_center(S, F, weights=a_vertex, tol=1e-9, max_iterations=5)
     if not return_weights:
         return S
-    q = np.bincount(rows, weights=np.r_[logw, logw], minlength=n)[:n]
-    cnt = np.bincount(rows, minlength=n)[:n].astype(float)
+    q = np.bincount(slot_row, weights=logw, minlength=n)[:n]
+    cnt = np.bincount(slot_row, minlength=n).astype(float)
     return S, q / np.maximum(cnt, 1)

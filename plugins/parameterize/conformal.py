@@ -11,26 +11,34 @@ Speed: the flow runs on a decimated copy (about 600 vertices), where each factor
 milliseconds; the map is then area-corrected and prolonged level by level (ratio 3) to the full
 mesh: fine vertices are placed through their closest point on the coarser surface (barycentric
 coordinates in the coarse face, mapped by the coarse spherical triangle) and the few triangles
-that fold are repaired by local spherical Tutte relaxation. Decimation uses fast_simplification
-when its output keeps the sphere topology (checked), else libigl's ``igl.decimate``.
+that fold are repaired by local spherical Tutte relaxation with mean value weights
+(:func:`mean_value_weights`: the relaxed region keeps its density). Decimation uses
+fast_simplification when its output keeps the sphere topology (checked), else libigl's
+``igl.decimate``.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
-from .diagnostics import mesh_topology, orientation_signs
+from .diagnostics import corner_edges, cross_columns, mesh_topology, orientation_signs
 from .moebius import moebius_center
 
 __all__ = [
     "conformal_sphere",
     "cmcf_flow",
+    "voronoi_mass",
     "normalize_surface",
     "decimate_for_hierarchy",
     "prolong_to_fine",
     "spherical_untangle",
+    "mean_value_weights",
+    "half_edge_slots",
+    "HalfEdgeSlots",
     "uniform_adjacency",
     "surface_face_areas",
     "signed_volume",
@@ -40,9 +48,8 @@ __all__ = [
 
 def signed_volume(V: np.ndarray, F: np.ndarray) -> float:
     """Signed enclosed volume (positive for an outward-oriented closed surface)."""
-    c = V.mean(axis=0)
-    A, B, C = V[F[:, 0]] - c, V[F[:, 1]] - c, V[F[:, 2]] - c
-    return float(np.einsum("ij,ij->i", A, np.cross(B, C)).sum() / 6.0)
+    # det[A - c, B - c, C - c] = (A - c) . ((B - A) x (C - A))
+    return float(orientation_signs(V - V.mean(axis=0), F).sum() / 6.0)
 
 
 def outward_faces(V: np.ndarray, F: np.ndarray) -> np.ndarray:
@@ -53,14 +60,19 @@ def outward_faces(V: np.ndarray, F: np.ndarray) -> np.ndarray:
 
 def surface_face_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """Triangle areas, shape ``(m,)``."""
-    return 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    _, b, c = corner_edges(V, F)
+    x, y, z = cross_columns(b, c)
+    return 0.5 * np.sqrt(x * x + y * y + z * z)
 
 
 def normalize_surface(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """Centre (area-weighted) and scale ``V`` to total area ``4 pi``; a copy."""
-    A = surface_face_areas(V, F)
-    c = (A[:, None] * V[F].mean(axis=1)).sum(axis=0) / A.sum()
-    return (V - c) * np.sqrt(4 * np.pi / A.sum())
+    a, b, c = corner_edges(V, F)
+    x, y, z = cross_columns(b, c)
+    A = 0.5 * np.sqrt(x * x + y * y + z * z)
+    # area-weighted face centroids a + (b + c) / 3
+    centre = np.array([(A * (a[k] + (b[k] + c[k]) / 3.0)).sum() for k in range(3)]) / A.sum()
+    return (V - centre) * np.sqrt(4 * np.pi / A.sum())
 
 
 def uniform_adjacency(F: np.ndarray, n: int) -> sp.csr_matrix:
@@ -70,6 +82,42 @@ def uniform_adjacency(F: np.ndarray, n: int) -> sp.csr_matrix:
     A = sp.coo_matrix((np.ones(2 * len(i)), (np.r_[i, j], np.r_[j, i])), shape=(n, n)).tocsr()
     A.data[:] = 1.0
     return A
+
+
+def voronoi_mass(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Mixed Voronoi vertex areas (Meyer et al. 2003), the diagonal of libigl's
+    ``massmatrix(V, F, MASSMATRIX_TYPE_VORONOI)`` (same formula, equal to rounding).
+
+    Vectorized numpy: libigl's call costs 0.2-7 ms on a 600-vertex mesh on a loaded two-core
+    machine (its worker threads wait for a core), this one 0.4 ms.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+
+    Returns
+    -------
+    (n,) float64
+        Per-vertex areas, summing to the surface area.
+    """
+    F = np.asarray(F, dtype=np.int64)
+    # l[:, k]: length of the edge opposite corner k
+    l0 = np.linalg.norm(V[F[:, 1]] - V[F[:, 2]], axis=1)
+    l1 = np.linalg.norm(V[F[:, 2]] - V[F[:, 0]], axis=1)
+    l2 = np.linalg.norm(V[F[:, 0]] - V[F[:, 1]], axis=1)
+    cosine = np.stack([(l2 ** 2 + l1 ** 2 - l0 ** 2) / (2 * l1 * l2), (l0 ** 2 + l2 ** 2 - l1 ** 2) / (2 * l2 * l0),
+                       (l1 ** 2 + l0 ** 2 - l2 ** 2) / (2 * l0 * l1)], axis=1)
+    barycentric = cosine * np.stack([l0, l1, l2], axis=1)
+    barycentric /= barycentric.sum(axis=1, keepdims=True)
+    area = 0.25 * np.sqrt(np.maximum((l0 + l1 - l2) * (l0 - l1 + l2) * (-l0 + l1 + l2) * (l0 + l1 + l2), 0.0))
+    partial = barycentric * area[:, None]
+    quads = 0.5 * (partial.sum(axis=1, keepdims=True) - partial)  # corner k: half of the other two
+    for k in range(3):  # obtuse triangles: half the area to the obtuse corner, a quarter to the others
+        obtuse = cosine[:, k] < 0
+        quads[obtuse] = 0.25 * area[obtuse, None]
+        quads[obtuse, k] = 0.5 * area[obtuse]
+    return np.bincount(F.ravel(), weights=quads.ravel(), minlength=len(V))
 
 
 def cmcf_flow(V: np.ndarray, F: np.ndarray, *, steps: int = 10, time_step: float = 0.5,
@@ -96,8 +144,9 @@ def cmcf_flow(V: np.ndarray, F: np.ndarray, *, steps: int = 10, time_step: float
     X = normalize_surface(V, F)
     L = igl.cotmatrix(X, F)
     for _ in range(steps):
-        M = igl.massmatrix(X, F, igl.MASSMATRIX_TYPE_VORONOI)
-        X = sla.splu((M - time_step * L).tocsc()).solve(M @ X)
+        mass = voronoi_mass(X, F)
+        M = sp.diags(mass)
+        X = sla.splu((M - time_step * L).tocsc()).solve(mass[:, None] * X)
         X = normalize_surface(X, F)
         r = np.linalg.norm(X, axis=1)
         if r.std() / r.mean() < sphericity_tol:
@@ -105,11 +154,118 @@ def cmcf_flow(V: np.ndarray, F: np.ndarray, *, steps: int = 10, time_step: float
     return X
 
 
+class HalfEdgeSlots(NamedTuple):
+    """Where the half-edges of a closed, consistently oriented manifold mesh sit in the CSR
+    storage of its :func:`uniform_adjacency` (built once per mesh by :func:`half_edge_slots`, so
+    per-edge weights are written straight into the CSR arrays, without a COO sort).
+
+    Half-edge ``h = k * m + f`` runs from ``F[f, k]`` to ``F[f, (k + 1) % 3]``."""
+
+    adjacency: sp.csr_matrix
+    #: (3m,) CSR slot of the entry (head -> tail) of every half-edge
+    forward: np.ndarray
+    #: (3m,) CSR slot of the reverse entry (tail -> head)
+    backward: np.ndarray
+    #: (nnz,) row of every CSR slot
+    row: np.ndarray
+
+
+def half_edge_slots(F: np.ndarray, n: int) -> HalfEdgeSlots | None:
+    """The :class:`HalfEdgeSlots` of ``F``, or None when some edge is not shared by exactly two
+    oppositely oriented faces (open, non-manifold or inconsistently oriented meshes)."""
+    F = np.asarray(F, dtype=np.int64)
+    m = len(F)
+    head = F.T.ravel()
+    tail = F[:, [1, 2, 0]].T.ravel()
+    index = np.arange(1, 3 * m + 1, dtype=float)  # 1-based: an explicit 0 would be dropped
+    H = sp.csr_matrix((index, (head, tail)), shape=(n, n))
+    if H.nnz != 3 * m:
+        return None  # a repeated half-edge
+    R = sp.csr_matrix((index, (tail, head)), shape=(n, n))
+    if not (np.array_equal(H.indptr, R.indptr) and np.array_equal(H.indices, R.indices)):
+        return None  # a half-edge without its twin
+    slots = np.arange(3 * m)
+    forward = np.empty(3 * m, dtype=np.int64)
+    forward[H.data.astype(np.int64) - 1] = slots
+    backward = np.empty(3 * m, dtype=np.int64)
+    backward[R.data.astype(np.int64) - 1] = slots
+    adjacency = sp.csr_matrix((np.ones(3 * m), H.indices, H.indptr), shape=(n, n))
+    row = np.repeat(np.arange(n), np.diff(H.indptr))
+    return HalfEdgeSlots(adjacency, forward, backward, row)
+
+
+def mean_value_weights(S: np.ndarray, F: np.ndarray, slots: HalfEdgeSlots | None = None) -> sp.csr_matrix:
+    """Row-normalized mean value weights of the (chordal) vertex stars of a spherical map.
+
+    ``w_ij = (tan(a_ij / 2) + tan(b_ij / 2)) / |S_j - S_i|``, ``a_ij`` and ``b_ij`` the angles at
+    ``i`` of the two faces sharing the edge ``ij`` (Floater 2003), each row divided by its sum. For
+    a vertex whose star is not folded, ``S_i`` is then (up to the small offset of the chords from
+    the tangent plane) the weighted mean of its neighbours whatever the shape of the star: a Tutte
+    solve with these weights reproduces the map where it is valid, so relaxing a region keeps its
+    local scale and anisotropy (uniform or length-based weights do not, and starve the compressed
+    regions of an area-corrected map). All weights are positive, even in folded stars.
+
+    Parameters
+    ----------
+    S : (n, 3) float64
+        Unit vectors.
+    F : (m, 3) int64
+    slots : HalfEdgeSlots, optional
+        :func:`half_edge_slots` of ``F`` (faster when the weights of several maps of the same
+        mesh are needed).
+
+    Returns
+    -------
+    (n, n) scipy.sparse.csr_matrix
+        Non-symmetric, rows sum to 1, the sparsity pattern of :func:`uniform_adjacency`.
+    """
+    n = len(S)
+    F = np.asarray(F, dtype=np.int64)
+    _, b, c = corner_edges(S, F)
+    # edge k runs from corner k to corner k + 1, as coordinate columns
+    edge = [b, tuple(cj - bj for bj, cj in zip(b, c)), tuple(-cj for cj in c)]
+
+    def dot(u, v):
+        return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+    length = [np.sqrt(dot(e, e)) for e in edge]
+    half_tan = []
+    for k in range(3):  # the angle at corner k lies between edge k and the reversed edge k - 1
+        cosine = -dot(edge[k], edge[k - 1]) / np.maximum(length[k] * length[k - 1], 1e-300)
+        cosine = np.clip(cosine, -1.0, 1.0)
+        half_tan.append(np.sqrt((1.0 - cosine) / np.maximum(1.0 + cosine, 1e-12)))  # tan(angle / 2)
+    # half-edge (corner k -> corner k + 1) gives its entry the angle at corner k, the reverse entry
+    # the angle at corner k + 1
+    inv = [1.0 / np.maximum(x, 1e-300) for x in length]
+    forward = np.concatenate([half_tan[k] * inv[k] for k in range(3)])
+    backward = np.concatenate([half_tan[(k + 1) % 3] * inv[k] for k in range(3)])
+    if slots is not None:
+        A = slots.adjacency
+        data = np.empty(A.nnz)
+        data[slots.forward] = forward
+        data[slots.backward] += backward  # every slot is the reverse of exactly one half-edge
+        total = np.bincount(slots.row, weights=data, minlength=n)
+        data /= np.maximum(total[slots.row], 1e-300)
+        return sp.csr_matrix((data, A.indices, A.indptr), shape=(n, n))
+    head = F.T.ravel()
+    tail = F[:, [1, 2, 0]].T.ravel()
+    W = sp.csr_matrix((np.r_[forward, backward], (np.r_[head, tail], np.r_[tail, head])), shape=(n, n))
+    total = np.asarray(W.sum(axis=1)).ravel()
+    W.data /= np.maximum(np.repeat(total, np.diff(W.indptr)), 1e-300)
+    return W
+
+
+#: rounds without fewer folds after which ``spherical_untangle(mean_value=True)`` switches to uniform weights
+_STALL = 6
+
+
 def spherical_untangle(S: np.ndarray, F: np.ndarray, *, rings: int = 1, max_rounds: int = 60,
                        min_det: float = 0.0, max_fraction: float = 0.5,
                        vertex_log_weights: np.ndarray | None = None,
                        length_power: float = 0.0,
-                       adjacency: sp.csr_matrix | None = None) -> np.ndarray:
+                       mean_value: bool = False,
+                       adjacency: sp.csr_matrix | None = None,
+                       slots: HalfEdgeSlots | None = None) -> np.ndarray:
     """Remove folded triangles of a spherical map by local Tutte relaxation.
 
     Each round frees the vertices of the folded faces and ``rings + round // 3`` rings around them and
@@ -136,8 +292,20 @@ def spherical_untangle(S: np.ndarray, F: np.ndarray, *, rings: int = 1, max_roun
         input map. ``2`` makes the relaxed region keep the local scale of the input (compressed
         regions stay compressed instead of being spread evenly), so repairing the scattered folds
         of a prolonged map does not lose its area correction.
+    mean_value : bool
+        Use the :func:`mean_value_weights` of the input map instead (the other two weight options
+        are then ignored): the relaxed region reproduces the input wherever its stars are valid, so
+        only the folds and their immediate surroundings move and the local density is kept (horse,
+        prolonged map with 328 folds: low-density area 1.9 % -> 1.8 %; uniform 16 %, length_power=2
+        6.8 %); what :func:`~.progressive.progressive_sphere` uses. A fold inside a folded
+        neighbourhood is a fixed point of these weights: when six rounds bring no fewer folds,
+        the remaining ones are relaxed with uniform weights (a 194k-vertex horse: 32 folds left
+        otherwise).
     adjacency : (n, n) scipy.sparse.csr_matrix, optional
         :func:`uniform_adjacency` of ``F`` when the caller already has it (not modified).
+    slots : HalfEdgeSlots, optional
+        :func:`half_edge_slots` of ``F`` when the caller has it (its adjacency is then used and
+        the mean value weights are filled in place of its CSR storage).
 
     Returns
     -------
@@ -150,8 +318,9 @@ def spherical_untangle(S: np.ndarray, F: np.ndarray, *, rings: int = 1, max_roun
     bad = det <= min_det
     n_start = int(bad.sum())
     n = len(S)
-    A = None
+    A = grow = None
     touched = None
+    best_count, best_round, ring_start = n_start + 1, 0, 0  # fewest folds so far and when
     for r in range(max_rounds):
         if r:
             # only faces with a freed corner moved: re-evaluate those (same formula, same bits)
@@ -159,9 +328,20 @@ def spherical_untangle(S: np.ndarray, F: np.ndarray, *, rings: int = 1, max_roun
             bad = det <= min_det
         if not bad.any():
             return S  # nothing folded (any more): cannot be worse than the input
+        if int(bad.sum()) < best_count:
+            best_count, best_round = int(bad.sum()), r
+        if mean_value and A is not None and A is not grow and r - best_round >= _STALL:
+            # mean value weights reproduce a fold whose whole neighbourhood is folded (a fixed
+            # point): finish the few folds left with uniform weights, from one ring again
+            A, ring_start = grow, r
         if A is None:
+            if slots is not None:
+                adjacency = slots.adjacency
             A = uniform_adjacency(F, n) if adjacency is None else adjacency
-            if length_power or vertex_log_weights is not None:
+            grow = A  # ring growth always on the plain adjacency
+            if mean_value:
+                A = mean_value_weights(S_start, F, slots)
+            elif length_power or vertex_log_weights is not None:
                 # reweight in place of the CSR pattern (no COO round trip and re-sort)
                 A = A.tocsr()
                 row = np.repeat(np.arange(n), np.diff(A.indptr))
@@ -177,8 +357,8 @@ def spherical_untangle(S: np.ndarray, F: np.ndarray, *, rings: int = 1, max_roun
                 A = sp.csr_matrix((np.exp(logw - shift), col, A.indptr), shape=(n, n))
         free = np.zeros(n, dtype=bool)
         free[F[bad].ravel()] = True
-        for _ in range(rings + r // 3):
-            free = free | (A @ free.astype(float) > 0)
+        for _ in range(rings + (r - ring_start) // 3):
+            free = free | (grow @ free.astype(float) > 0)
         if free.sum() > max_fraction * n:
             break  # a global problem: local relaxation cannot fix it (the caller decides)
         fi = np.flatnonzero(free)

@@ -162,20 +162,37 @@ def check_sphere_topology(V: np.ndarray, F: np.ndarray) -> dict:
     return t
 
 
+def corner_edges(X: np.ndarray, F: np.ndarray):
+    """Corner 0 of every face and the two edge vectors leaving it, as coordinate columns:
+    ``(ax, ay, az), (bx, by, bz), (cx, cy, cz)`` with ``b = X[F[:, 1]] - X[F[:, 0]]`` and
+    ``c = X[F[:, 2]] - X[F[:, 0]]``, each ``(m,)``.
+
+    Gathers of 1-D columns are several times faster than gathering rows of an ``(n, 3)`` array
+    (horse, 97k faces: 2 ms instead of 5-11 ms for a determinant or an area), and these run tens
+    of times per level."""
+    x, y, z = np.ascontiguousarray(np.asarray(X, dtype=float).T)
+    i, j, k = np.ascontiguousarray(np.asarray(F).T)
+    ax, ay, az = x[i], y[i], z[i]
+    return (ax, ay, az), (x[j] - ax, y[j] - ay, z[j] - az), (x[k] - ax, y[k] - ay, z[k] - az)
+
+
+def cross_columns(b, c):
+    """Cross product of two vectors given as coordinate columns (see :func:`corner_edges`)."""
+    return b[1] * c[2] - b[2] * c[1], b[2] * c[0] - b[0] * c[2], b[0] * c[1] - b[1] * c[0]
+
+
 def orientation_signs(S: np.ndarray, F: np.ndarray) -> np.ndarray:
     """``det[S_a, S_b, S_c]`` per face, shape ``(m,)`` (positive for an outward-oriented map).
 
     Evaluated as ``S_a . ((S_b - S_a) x (S_c - S_a))`` (equal in exact arithmetic): the edge
     differences keep the sign right for tiny triangles, where ``S_a . (S_b x S_c)`` cancels.
     """
-    A = S[F[:, 0]]
-    B = S[F[:, 1]] - A
-    C = S[F[:, 2]] - A
+    a, b, c = corner_edges(S, F)
     # the cross product written out (np.cross allocates several temporaries per call; this is
     # called tens of times per level on the full mesh)
-    out = A[:, 0] * (B[:, 1] * C[:, 2] - B[:, 2] * C[:, 1])
-    out += A[:, 1] * (B[:, 2] * C[:, 0] - B[:, 0] * C[:, 2])
-    out += A[:, 2] * (B[:, 0] * C[:, 1] - B[:, 1] * C[:, 0])
+    out = a[0] * (b[1] * c[2] - b[2] * c[1])
+    out += a[1] * (b[2] * c[0] - b[0] * c[2])
+    out += a[2] * (b[0] * c[1] - b[1] * c[0])
     return out
 
 
@@ -202,7 +219,9 @@ def count_flipped(S: np.ndarray, F: np.ndarray) -> int:
 
 
 def _surface_areas(V, F):
-    return 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    _, b, c = corner_edges(V, F)
+    x, y, z = cross_columns(b, c)
+    return 0.5 * np.sqrt(x * x + y * y + z * z)
 
 
 def face_densities(V: np.ndarray, F: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -35,8 +35,9 @@ def moebius_boost(S: np.ndarray, a: np.ndarray) -> np.ndarray:
         Unit vectors.
     """
     a = np.asarray(a, dtype=float)
-    aa = float(a @ a)
-    ax = S @ a
+    aa = float(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+    # S @ a written out: a BLAS call here would wake its worker threads on every Newton step
+    ax = S[:, 0] * a[0] + S[:, 1] * a[1] + S[:, 2] * a[2]
     out = ((1.0 - aa) * S + (2.0 * (1.0 + ax))[:, None] * a[None, :]) / (1.0 + 2.0 * ax + aa)[:, None]
     return out / np.linalg.norm(out, axis=1, keepdims=True)
 
@@ -46,6 +47,18 @@ def vertex_weights_from_faces(F: np.ndarray, n: int, face_weights: np.ndarray) -
     w = np.zeros(n)
     np.add.at(w, F.ravel(), np.repeat(np.asarray(face_weights, float) / 3.0, 3))
     return w
+
+
+def _weighted_gram(S: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``sum_i w_i S_i S_i^T`` (3, 3), by column products (``(S * w).T @ S`` is a BLAS call, which
+    wakes its worker threads: slow on a loaded two-core machine, and this runs every Newton step)."""
+    cols = [S[:, k] for k in range(3)]
+    weighted = [w * c for c in cols]
+    G = np.empty((3, 3))
+    for j in range(3):
+        for k in range(j, 3):
+            G[j, k] = G[k, j] = float((weighted[j] * cols[k]).sum())
+    return G
 
 
 def weighted_centroid(S: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -114,7 +127,7 @@ def moebius_center(
         cn = float(np.linalg.norm(c))
         if cn <= tol:
             break
-        J = 2.0 * (np.eye(3) - ((S * w[:, None]).T @ S) / w.sum())
+        J = 2.0 * (np.eye(3) - _weighted_gram(S, w) / w.sum())
         try:
             a = -np.linalg.solve(J + 1e-14 * np.eye(3), c)
         except np.linalg.LinAlgError:

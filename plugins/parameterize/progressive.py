@@ -5,13 +5,24 @@ the mesh is simplified level by level (each level about ``ratio`` times smaller,
 collapses instead of single ones) down to a small base mesh; the base mesh is placed on the sphere
 by centric projection followed by spherical Tutte relaxation (uniform averaging and re-projection
 with Möbius centring, then local untangling; when that stalls folded, by curvature flow of the
-small base mesh); each finer level is then "split back": its vertices
-are placed by their local parameterization over the coarser level (closest point, barycentric
-coordinates in the coarse face, mapped by the coarse spherical triangle), folded triangles are
-relaxed locally, and the density-equalizing flow runs on the levels small enough to be cheap.
-On the full mesh the prolonged map with its few scattered folds repaired by scale-preserving
-relaxation (``length_power=2`` of :func:`~.conformal.spherical_untangle`) is a second candidate;
-the one with fewer folds, then less low-density area, is returned (horse: 9.2 % -> 3.7 %).
+small base mesh) and area-corrected; each finer level is then "split back": its vertices are
+placed by their local parameterization over the coarser level (closest point, barycentric
+coordinates in the coarse face, mapped by the coarse spherical triangle), the few hundred
+triangles that fold are repaired with mean value weights (:func:`~.conformal.spherical_untangle`
+``mean_value=True``, which keeps the local density of the map), and the area correction goes on:
+
+* up to ``coarse_max_vertices`` (3000) vertices with the reweighted Tutte weights carried over from
+  the coarser level, 30 rounds (the global transport, cheap there);
+* on the larger levels 6 rounds starting from the mean value weights of the prolonged map, which
+  is then an equilibrium, so the rounds only correct the density it inherits.
+
+Why (horse, 48k vertices, as ``mesh.prepare`` orients it): the carried weights do not match a finer
+discretization, so a few local sweeps on the fine levels folded 500-900 triangles, and the
+uniform / reweighted Tutte untangling (whose relaxed regions grew to 7000 vertices) spread the
+thin, anisotropic legs into slivers: 0.7 % low-density area on the 16k level became 1.7 %, 1.9 %
+on the prolonged full mesh became 10.5 %. Which folds appear depends on the decimation, hence on
+the face order: 3.7-10.9 % over corner rotations and face permutations of the same surface. Now
+0.01-0.02 % for all of them (see tests/test_parameterize_models.py).
 """
 
 from __future__ import annotations
@@ -25,13 +36,15 @@ from .conformal import (
     _closest_point_barycentric,
     cmcf_flow,
     decimate_for_hierarchy,
+    half_edge_slots,
+    mean_value_weights,
     normalize_surface,
     outward_faces,
     spherical_untangle,
     surface_face_areas,
     uniform_adjacency,
 )
-from .diagnostics import LOW_DENSITY_THRESHOLD, count_flipped, face_densities, orientation_signs
+from .diagnostics import count_flipped, orientation_signs
 from .moebius import moebius_center
 
 __all__ = ["progressive_sphere", "spherical_tutte"]
@@ -66,36 +79,36 @@ def spherical_tutte(V: np.ndarray, F: np.ndarray, *, iterations: int = 300) -> n
 
 
 def _correct(S, F, V, area_method, outer, inner, area_iterations, area_max_vertices, q=None,
-             adjacency=None):
+             adjacency=None, start_from_map=False, slots=None):
     """Area correction of one level followed by untangling; returns ``(S, q)`` with ``q`` the
     per-vertex log weights of the reweighted Tutte map (None for the other methods).
-    ``adjacency``: :func:`~.conformal.uniform_adjacency` of ``F`` (built once per level)."""
+
+    ``adjacency``: :func:`~.conformal.uniform_adjacency` of ``F`` (built once per level);
+    ``slots``: its :func:`~.conformal.half_edge_slots` (or None). ``start_from_map``: start the
+    reweighting from the mean value weights of ``S`` instead of the carried weights ``q``. The
+    folds are repaired with the mean value weights of the corrected map, which keep its density
+    (relaxing with the weights ``q`` spreads the compressed regions again)."""
+    if slots is not None:
+        adjacency = slots.adjacency
     if adjacency is None:
         adjacency = uniform_adjacency(F, len(S))
     if area_method == "tutte" and outer > 0:
-        # the unique edges (i < j, lexicographic) from the upper triangle of the adjacency
-        upper = sp.triu(adjacency, k=1).tocoo()
-        edges = np.stack([upper.row, upper.col], axis=1).astype(np.int64)
-        edges = edges[np.lexsort((edges[:, 1], edges[:, 0]))]
+        if start_from_map:
+            edges, initial = None, mean_value_weights(S, F, slots)
+        else:
+            # the unique edges (i < j, lexicographic) from the upper triangle of the adjacency
+            upper = sp.triu(adjacency, k=1).tocoo()
+            edges = np.stack([upper.row, upper.col], axis=1).astype(np.int64)
+            edges = edges[np.lexsort((edges[:, 1], edges[:, 0]))]
+            initial = None
         with np.errstate(invalid="ignore", divide="ignore"):
             S_new, q_new = reweighted_tutte(S, F, V, outer=outer, inner=inner, vertex_log_weights=q,
-                                            return_weights=True, edges=edges)
+                                            return_weights=True, edges=edges, initial_weights=initial)
         if np.isfinite(S_new).all():  # degenerate tiny meshes (a tetrahedron) keep their map
             S, q = S_new, q_new
     elif area_method == "flow" and area_iterations and len(S) <= area_max_vertices:
         S, q = equalize_area(S, F, V, iterations=area_iterations), None
-    return spherical_untangle(S, F, vertex_log_weights=q, adjacency=adjacency), q
-
-
-#: meshes above this many vertices get ``LARGE_MESH_FINEST_OUTER`` reweighting rounds on the full mesh
-LARGE_MESH = 200_000
-LARGE_MESH_FINEST_OUTER = 3
-
-
-def _quality_key(V, F, S):
-    """Sort key of a candidate map: folded faces first, then the low-density surface fraction."""
-    density, frac = face_densities(V, F, S)
-    return count_flipped(S, F), float(frac[density < LOW_DENSITY_THRESHOLD].sum())
+    return spherical_untangle(S, F, mean_value=True, adjacency=adjacency, slots=slots), q
 
 
 def progressive_sphere(
@@ -110,12 +123,13 @@ def progressive_sphere(
     area_method: str = "tutte",
     base_outer: int = 20,
     base_inner: int = 30,
-    level_outer: int = 6,
+    level_outer: int = 30,
     level_inner: int = 5,
+    coarse_max_vertices: int = 3000,
+    fine_outer: int = 6,
+    fine_inner: int = 5,
     cmcf_steps: int = 10,
     cmcf_time_step: float = 2.0,
-    finest_length_power: float = 2.0,
-    finest_outer: int | None = None,
 ) -> np.ndarray:
     """Bijective spherical map by progressive coarse-to-fine embedding.
 
@@ -138,20 +152,22 @@ def progressive_sphere(
     base_outer, base_inner : int
         Reweighting rounds and Jacobi sweeps per round on the base mesh.
     level_outer, level_inner : int
-        The same on each finer level (local corrections).
+        The same on each finer level up to ``coarse_max_vertices`` vertices, starting from the
+        weights of the coarser level (the global transport: cheap, so many rounds).
+    coarse_max_vertices : int
+        Size of the largest level that carries the reweighting weights over from the coarser one.
+    fine_outer, fine_inner : int
+        Rounds and sweeps on the larger levels, starting from the
+        :func:`~.conformal.mean_value_weights` of the prolonged map, which is then an equilibrium:
+        the rounds only correct the density it inherits (the carried weights do not match a finer
+        discretization; there a few local sweeps fold hundreds of triangles and untangling them
+        lost 5-10 % of the horse's surface to low density). ``fine_outer=0``: prolong and repair
+        only.
     cmcf_steps, cmcf_time_step : int, float
         Curvature flow of the base mesh (``base_method="cmcf"`` or the Tutte fallback).
     base_method : {"tutte", "cmcf"}
         How the base mesh is embedded ("tutte": spherical Tutte relaxation, curvature flow only if
         that stalls folded; "cmcf": conformalized mean curvature flow + Möbius centring).
-    finest_length_power : float
-        On the full mesh, also try the prolonged map with its folds repaired by
-        :func:`~.conformal.spherical_untangle` with this ``length_power`` (no local area
-        correction) and keep it when it has fewer folded faces or, as many, less low-density area
-        (:func:`_quality_key`). ``0`` disables the candidate.
-    finest_outer : int, optional
-        Reweighting rounds on the full mesh (default ``level_outer``): the coarser levels have
-        already done the global transport, the full mesh only needs local corrections.
 
     Returns
     -------
@@ -160,6 +176,10 @@ def progressive_sphere(
     """
     V = np.asarray(V, dtype=float)
     F = outward_faces(V, np.asarray(F, dtype=np.int64))
+    if base_method not in ("tutte", "cmcf"):
+        raise ValueError(f"base_method must be 'tutte' or 'cmcf', got {base_method!r}")
+    if area_method not in ("tutte", "flow", "none"):
+        raise ValueError(f"area_method must be 'tutte', 'flow' or 'none', got {area_method!r}")
     Vn = normalize_surface(V, F)
     levels = [(Vn, F)]
     while len(levels[-1][0]) > ratio * base_vertices:
@@ -173,10 +193,6 @@ def progressive_sphere(
         if len(Vc) < len(levels[-1][0]):
             levels.append((Vc, outward_faces(Vc, Fc)))
     Vb, Fb = levels[-1]
-    if base_method not in ("tutte", "cmcf"):
-        raise ValueError(f"base_method must be 'tutte' or 'cmcf', got {base_method!r}")
-    if area_method not in ("tutte", "flow", "none"):
-        raise ValueError(f"area_method must be 'tutte', 'flow' or 'none', got {area_method!r}")
     S = spherical_tutte(Vb, Fb) if base_method == "tutte" else None
     if S is None or count_flipped(S, Fb):
         # Tutte relaxation on the sphere can stall in a folded state: embed the (small) base mesh
@@ -191,27 +207,15 @@ def progressive_sphere(
     S = spherical_untangle(S, Fb)
     S, q = _correct(S, Fb, Vb, area_method, base_outer, base_inner, area_iterations, area_max_vertices)
     for (Vf, Ff), (Vc, Fc) in zip(levels[-2::-1], levels[:0:-1]):
+        carried = len(Vf) <= coarse_max_vertices and q is not None
         T, B = _closest_point_barycentric(Vf, Vc, Fc)  # = prolong_to_fine, sharing the query with q
-        S_fine = _barycentric_sphere(T, B, S)
-        q = None if q is None else (B * q[T]).sum(axis=1)
-        Af = uniform_adjacency(Ff, len(Vf))
-        S = spherical_untangle(S_fine, Ff, max_fraction=0.05, adjacency=Af)
-        finest = finest_outer
-        if finest is None and len(Vf) > LARGE_MESH:
-            finest = LARGE_MESH_FINEST_OUTER  # the coarse levels did the work; 3 rounds keep < 5 % there
-        outer = level_outer if (finest is None or Vf is not levels[0][0]) else finest
-        S, q = _correct(S, Ff, Vf, area_method, outer, level_inner, area_iterations, area_max_vertices, q,
-                        adjacency=Af)
-        if Vf is levels[0][0] and finest_length_power:
-            # Second candidate on the full mesh: keep the prolonged map (it inherits the coarse area
-            # correction) and repair its scattered folds with scale-preserving relaxation only. On
-            # meshes with extreme compression (the horse's legs) the local correction above folds
-            # hundreds of triangles and untangling them spreads the starved regions; there this
-            # candidate is much better, elsewhere the corrected map is kept.
-            key_corrected = _quality_key(Vf, Ff, S)
-            if key_corrected > (0, 0.0):  # (0, 0.0) cannot be beaten: skip the candidate
-                S_kept = spherical_untangle(S_fine, Ff, rings=0, max_fraction=0.05,
-                                            length_power=finest_length_power, adjacency=Af)
-                if _quality_key(Vf, Ff, S_kept) < key_corrected:
-                    S = S_kept
+        S = _barycentric_sphere(T, B, S)
+        q = (B * q[T]).sum(axis=1) if carried else None
+        slots = half_edge_slots(Ff, len(Vf))  # adjacency + where mean value weights go
+        Af = uniform_adjacency(Ff, len(Vf)) if slots is None else slots.adjacency
+        S = spherical_untangle(S, Ff, mean_value=True, slots=slots, adjacency=Af)
+        fine = area_method == "tutte" and not carried
+        S, q = _correct(S, Ff, Vf, area_method, fine_outer if fine else level_outer,
+                        fine_inner if fine else level_inner, area_iterations, area_max_vertices, q,
+                        adjacency=Af, start_from_map=fine, slots=slots)
     return S
