@@ -185,5 +185,31 @@ def main(argv: list[str] | None = None) -> int:
         return 3
 
 
+def run() -> None:
+    """Console entry point: :func:`main`, then a prompt exit.
+
+    Tearing down an interpreter that loaded numpy, scipy and libigl takes 70-150 ms (module
+    dictionaries, caches of large arrays), a tenth of a whole ``meshmark embed`` of a mid-size
+    mesh. Everything the command wrote is closed by then; what is left is run here explicitly
+    -- the ``atexit`` hooks (temporary folders, a Dask cluster's shutdown), logging, the
+    standard streams -- and the process ends with ``os._exit``. ``MESHMARK_SLOW_EXIT=1`` keeps
+    the ordinary interpreter shutdown.
+    """
+    code = main()
+    if os.environ.get("MESHMARK_SLOW_EXIT"):
+        sys.exit(code)
+    import atexit
+    import logging
+
+    atexit._run_exitfuncs()
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more can be said
+            pass
+    os._exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    run()
