@@ -218,3 +218,32 @@ def test_large_mesh_verification_reads_back_by_interpolation(shape, monkeypatch)
     marked = api.embed(shape, key=KEY, bits=BITS)
     v = marked.report["verified"]
     assert v["bit_errors"] == 0 and v["log10_p"] < -6 and not v["weak"]
+
+
+def test_weak_bands_carry_chips_only_when_the_payload_needs_them(shape, monkeypatch):
+    """Bands of round-trip gain below min_gain (0.15) stay unused while the strong ones hold the
+    payload, and are added (down to 0.05) when it needs their capacity."""
+    from plugins.watermark import spread
+
+    original = spread.band_gains
+
+    def finest_is_weak(transform, channel):
+        gains = original(transform, channel)
+        finest = max((b for b in gains if b["kind"] == "detail"), key=lambda b: b["level"])
+        finest.update(gain=0.1, mf_gain=0.1)
+        return gains
+
+    monkeypatch.setattr(spread, "band_gains", finest_is_weak)
+
+    def used(marked):
+        return {b["name"]: b["used"] for b in marked.record.header["bands"]}
+
+    short = api.embed(shape, key=KEY, message="(c) short")
+    weak = [n for n, u in used(short).items() if not u]
+    assert len(weak) == 1 and weak[0].startswith("detail")
+    robust = short.report["capacity"]["payload_bits_coded"]
+    assert short.report["verified"]["bit_errors"] == 0
+    long_bits = "01" * ((robust + 40) // 2)  # just over what the strong bands hold
+    big = api.embed(shape, key=KEY, bits=long_bits)
+    assert all(used(big).values()) and big.report["capacity"]["payload_bits_coded"] > robust
+    assert big.report["verified"]["bit_errors"] == 0

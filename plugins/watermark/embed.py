@@ -86,7 +86,8 @@ class EmbedSettings:
     target_rms: float = 3.0e-4
     ecc: str = "auto"
     pilot_fraction: float = 0.125
-    min_gain: float = 0.05
+    min_gain: float = 0.15
+    min_gain_floor: float = 0.05
     min_chips: int = 8
     refine: int = 6
     force: bool = False
@@ -116,6 +117,30 @@ def mesh_salt(V: np.ndarray, F: np.ndarray) -> bytes:
     h.update(np.ascontiguousarray(V, dtype="<f8").tobytes())
     h.update(np.ascontiguousarray(F, dtype="<i8").tobytes())
     return h.digest()[:16]
+
+
+def plan_carriers(transform, channel: Channel, settings: EmbedSettings, n_bits: int) -> spread.CarrierPlan:
+    """The carrier plan for a payload of ``n_bits``: the bands of round-trip gain >= ``min_gain``
+    when they hold it (with error correction unless ``ecc="none"``), else down to ``min_gain_floor``.
+
+    Chips on weak bands return little of their energy and dilute what the strong ones get: on the
+    horse (48k vertices, 164k samples) the finest band's gain is 0.08, and leaving it out of a
+    256-bit mark raised the unattacked detection from log10 p = -62 to -376 and after 30
+    smoothing steps from -10 to -42. They are used only when the payload needs the capacity.
+    """
+    gains = spread.band_gains(transform, channel)
+    floor = min(settings.min_gain_floor, settings.min_gain)
+    try:
+        plan = spread.plan_carriers(transform, channel, min_gain=settings.min_gain, gains=gains)
+    except ValueError:
+        if floor >= settings.min_gain:
+            raise
+    else:
+        cap = capacity(plan, settings)
+        if floor >= settings.min_gain or n_bits <= cap["payload_bits_uncoded" if settings.ecc == "none"
+                                                       else "payload_bits_coded"]:
+            return plan
+    return spread.plan_carriers(transform, channel, min_gain=floor, gains=gains)
 
 
 def capacity(plan: spread.CarrierPlan, settings: EmbedSettings) -> dict:
@@ -163,7 +188,7 @@ def embed_spread(sampling: SphericalSampling, transform, payload: Payload, key, 
                  *, planned: tuple[Channel, spread.CarrierPlan] | None = None):
     """Spread-spectrum embedding on a sampled, parameterized (prepared) mesh.
 
-    ``planned``: the :class:`Channel` of ``sampling`` and its carrier plan at ``settings.min_gain``
+    ``planned``: the :class:`Channel` of ``sampling`` and its carrier plan (:func:`plan_carriers`)
     when the caller already has them (the stage sizes a logo to the capacity first).
 
     Returns
@@ -180,7 +205,7 @@ def embed_spread(sampling: SphericalSampling, transform, payload: Payload, key, 
         raise ValueError(f"target_rms must be > 0, got {settings.target_rms!r}")
     if planned is None:
         channel = Channel.from_sampling(sampling)
-        plan = spread.plan_carriers(transform, channel, min_gain=settings.min_gain)
+        plan = plan_carriers(transform, channel, settings, payload.n_bits)
     else:
         channel, plan = planned
     cap = capacity(plan, settings)

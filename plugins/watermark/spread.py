@@ -126,9 +126,12 @@ def adjoint_synthesis(transform, field: np.ndarray) -> np.ndarray:
 ENERGY = "gain"
 
 
-def plan_carriers(transform, channel: Channel, *, min_gain: float = 0.05, bands: list[str] | None = None) -> CarrierPlan:
-    """Select the carrier bands (gain >= min_gain, or the named *bands*) and their amplitudes."""
-    info = band_gains(transform, channel)
+def plan_carriers(transform, channel: Channel, *, min_gain: float = 0.05, bands: list[str] | None = None,
+                  gains: list[dict] | None = None) -> CarrierPlan:
+    """Select the carrier bands (gain >= min_gain, or the named *bands*) and their amplitudes.
+
+    ``gains``: :func:`band_gains` of this transform and channel when the caller has them."""
+    info = [dict(b) for b in (band_gains(transform, channel) if gains is None else gains)]
     by_name = {b.name: b for b in transform.bands}
     if bands is not None:
         unknown = [n for n in bands if n not in by_name]

@@ -160,11 +160,10 @@ def _embed(embedder, coefficients, prepared, spec: PayloadSpec, key: str, settin
     sampling, transform = coefficients.sampling, coefficients.transform
     extra = {}
     if spec.kind == "logo":
-        from plugins.watermark import spread
         from plugins.watermark.channel import Channel
 
         channel = Channel.from_sampling(sampling)
-        plan = spread.plan_carriers(transform, channel, min_gain=settings.min_gain)
+        plan = E.plan_carriers(transform, channel, settings, 256)  # the smallest logo, 16 x 16
         cap = E.capacity(plan, settings)
         pl = spec.resolve(cap["payload_bits_coded"] if settings.ecc != "none" else cap["payload_bits_uncoded"])
         if embedder is E.embed_spread:
@@ -196,7 +195,7 @@ def embed_spread(
     target_rms: float = 3e-4,
     ecc: EccKind = "auto",
     pilot_fraction: float = 0.125,
-    min_gain: float = 0.05,
+    min_gain: float = 0.15,
     min_chips: int = 8,
     force: bool = False,
     verify: bool = True,
@@ -206,7 +205,8 @@ def embed_spread(
 
     Error-correcting code (CRC-16 + K=7 convolutional code, repeated to fill the capacity),
     keyed interleaving and spreading over the bands whose round-trip gain is at least
-    ``min_gain``, a keyed pilot for detection; strength set so the area-weighted RMS displacement
+    ``min_gain`` (weaker bands, down to 0.05, only when the payload needs their capacity), a keyed
+    pilot for detection; strength set so the area-weighted RMS displacement
     is ``target_rms`` × the bounding-box diagonal. Output: the input mesh (its own vertex order
     and connectivity) with moved vertices, and the record extraction needs. With ``verify`` the
     mark is read back from the marked mesh before anything is written, and a mesh that cannot
