@@ -169,7 +169,7 @@ def test_interrupted_run_leaves_complete_files_and_says_what_finished(tmp_path, 
     extra = ["--executor", "dask", "--workers", "2"] if executor == "dask" else []
     proc = subprocess.Popen([sys.executable, "-m", "flow.cli", "run", "paper", "--set", "models=[synthetic:5]",
                              "--out", str(out), *extra], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+                            text=True, preexec_fn=_default_sigint)
     try:
         deadline = time.monotonic() + 60
         while not (out / "manifest.json").exists() and time.monotonic() < deadline and proc.poll() is None:
@@ -200,6 +200,13 @@ def test_interrupted_run_leaves_complete_files_and_says_what_finished(tmp_path, 
         while _alive(workers) and time.monotonic() < deadline:
             time.sleep(0.2)
         assert not _alive(workers), _alive(workers)
+
+
+def _default_sigint() -> None:
+    """In the child, before exec: SIGINT back to its default. A test run started in the background
+    of a non-interactive shell inherits SIGINT ignored, and Python then never raises
+    KeyboardInterrupt."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _descendants(pid: int) -> set[int]:
