@@ -119,7 +119,7 @@ def mesh_salt(V: np.ndarray, F: np.ndarray) -> bytes:
     return h.digest()[:16]
 
 
-def plan_carriers(transform, channel: Channel, settings: EmbedSettings, n_bits: int) -> spread.CarrierPlan:
+def plan_for_payload(transform, channel: Channel, settings: EmbedSettings, n_bits: int) -> spread.CarrierPlan:
     """The carrier plan for a payload of ``n_bits``: the bands of round-trip gain >= ``min_gain``
     when they hold it (with error correction unless ``ecc="none"``), else down to ``min_gain_floor``.
 
@@ -188,7 +188,7 @@ def embed_spread(sampling: SphericalSampling, transform, payload: Payload, key, 
                  *, planned: tuple[Channel, spread.CarrierPlan] | None = None):
     """Spread-spectrum embedding on a sampled, parameterized (prepared) mesh.
 
-    ``planned``: the :class:`Channel` of ``sampling`` and its carrier plan (:func:`plan_carriers`)
+    ``planned``: the :class:`Channel` of ``sampling`` and its carrier plan (:func:`plan_for_payload`)
     when the caller already has them (the stage sizes a logo to the capacity first).
 
     Returns
@@ -205,7 +205,7 @@ def embed_spread(sampling: SphericalSampling, transform, payload: Payload, key, 
         raise ValueError(f"target_rms must be > 0, got {settings.target_rms!r}")
     if planned is None:
         channel = Channel.from_sampling(sampling)
-        plan = plan_carriers(transform, channel, settings, payload.n_bits)
+        plan = plan_for_payload(transform, channel, settings, payload.n_bits)
     else:
         channel, plan = planned
     cap = capacity(plan, settings)

@@ -163,7 +163,7 @@ def _embed(embedder, coefficients, prepared, spec: PayloadSpec, key: str, settin
         from plugins.watermark.channel import Channel
 
         channel = Channel.from_sampling(sampling)
-        plan = E.plan_carriers(transform, channel, settings, 256)  # the smallest logo, 16 x 16
+        plan = E.plan_for_payload(transform, channel, settings, 256)  # the smallest logo, 16 x 16
         cap = E.capacity(plan, settings)
         pl = spec.resolve(cap["payload_bits_coded"] if settings.ecc != "none" else cap["payload_bits_uncoded"])
         if embedder is E.embed_spread:
