@@ -46,7 +46,7 @@ def timed(cmd: list[str]) -> tuple[float, float]:
 
 
 def affine_copy(src: Path, dst: Path) -> None:
-    from plugins.io import read_mesh, write_mesh
+    from meshmark.plugins.io import read_mesh, write_mesh
 
     V, F, _ = read_mesh(src)
     c, s = np.cos(0.7), np.sin(0.7)

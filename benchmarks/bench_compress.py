@@ -31,9 +31,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from plugins.compress import compress_mesh, decompress_mesh, load_model  # noqa: E402
-from plugins.compress.mlff import features, normalize_vertices  # noqa: E402
-from plugins.compress.mmz import (  # noqa: E402
+from meshmark.plugins.compress import compress_mesh, decompress_mesh, load_model  # noqa: E402
+from meshmark.plugins.compress.mlff import features, normalize_vertices  # noqa: E402
+from meshmark.plugins.compress.mmz import (  # noqa: E402
     _canonical_faces,
     _delta_rows,
     _encode_faces,
@@ -159,7 +159,7 @@ def main(argv=None):
                   f"| {plain / len(data):.1f} | {e['mse_sum']:.3g} | {e['vertex_snr_paper']:.3g} "
                   f"| {e['snr_db']:.1f} | {rms:.2e} | {mx:.2e} | {t_c:.3f} | {t_d:.3f} |")
         # decimation alone (same decimated mesh as above) and the no-network baseline
-        from plugins.compress.decimate import decimate_mesh
+        from meshmark.plugins.compress.decimate import decimate_mesh
 
         Vd, Fd, _ = decimate_mesh(V, F, face_ratio=ratio)
         rms_d, mx_d = surface_error(V, F, Vd, Fd)

@@ -30,10 +30,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from flow.config import load_pipeline  # noqa: E402
-from flow.dask_executor import DaskExecutor  # noqa: E402
-from flow.plugins import load_plugins  # noqa: E402
-from flow.runner import LocalExecutor, RunSettings  # noqa: E402
+from meshmark.flow.config import load_pipeline  # noqa: E402
+from meshmark.flow.dask_executor import DaskExecutor  # noqa: E402
+from meshmark.flow.plugins import load_plugins  # noqa: E402
+from meshmark.flow.runner import LocalExecutor, RunSettings  # noqa: E402
 
 PIPELINE = """
 pipeline: bench-executors

@@ -4,7 +4,7 @@ Run:  .venv/bin/python benchmarks/bench_parameterize.py [--repeats 3] [--methods
                                                          [--no-scaling] [--models spot,horse]
                                                          [--orders 3]
 
-Prints one row per (model, method), each model as ``plugins.prepare.prepare_mesh`` leaves it (what
+Prints one row per (model, method), each model as ``meshmark.plugins.prepare.prepare_mesh`` leaves it (what
 the pipelines map): vertices, median seconds of ``repeats`` runs (the stage's own
 work: topology check excluded), flipped triangles, low_density_area, area_distortion,
 max_density_ratio; with ``--orders k`` also the worst flipped count and the range of
@@ -31,7 +31,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from plugins.parameterize import (  # noqa: E402
+from meshmark.plugins.parameterize import (  # noqa: E402
     conformal_sphere,
     density_statistics,
     parameterization_diagnostics,
@@ -46,14 +46,14 @@ METHODS = {"cmcf": conformal_sphere, "progressive": progressive_sphere, "radial"
 
 
 def read_mesh(path):
-    from plugins.io import read_mesh as read
+    from meshmark.plugins.io import read_mesh as read
 
     return read(path)[:2]
 
 
 def filled(V, F):
     """The mesh as meshmark prepares it (unreferenced vertices dropped, holes filled)."""
-    from plugins.prepare import prepare_mesh
+    from meshmark.plugins.prepare import prepare_mesh
 
     p = prepare_mesh(V, F)
     return p.V, p.F

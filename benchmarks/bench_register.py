@@ -1,4 +1,4 @@
-"""Registration benchmark: median time and residual of ``plugins.register.align`` for each paper attack
+"""Registration benchmark: median time and residual of ``meshmark.plugins.register.align`` for each paper attack
 and re-meshing case, on stanford-bunny and horse (when ../shared/models is present).
 
 Usage: ``.venv/bin/python benchmarks/bench_register.py [--repeats 3] [--models stanford-bunny horse]``
@@ -21,7 +21,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from plugins.attack import (  # noqa: E402
+from meshmark.plugins.attack import (  # noqa: E402
     PAPER_ATTACK_VARIANTS,
     PAPER_ATTACKS,
     apply_preset,
@@ -34,8 +34,8 @@ from plugins.attack import (  # noqa: E402
     subdivide,
     uniform_noise,
 )
-from plugins.mesh import bounding_box_diagonal  # noqa: E402
-from plugins.register import align, apply_transform  # noqa: E402
+from meshmark.plugins.mesh import bounding_box_diagonal  # noqa: E402
+from meshmark.plugins.register import align, apply_transform  # noqa: E402
 
 MODELS = ROOT.parent / "shared" / "models"
 

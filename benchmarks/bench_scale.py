@@ -29,9 +29,9 @@ CHILD = r"""
 import json, resource, sys, time
 sys.path.insert(0, {root!r})
 from pathlib import Path
-from flow.execute import run_pipeline
-from plugins.io import read_mesh, write_mesh
-from plugins.attack import geometric
+from meshmark.flow.execute import run_pipeline
+from meshmark.plugins.io import read_mesh, write_mesh
+from meshmark.plugins.attack import geometric
 src, tmp = Path({src!r}), Path({tmp!r})
 t0 = time.perf_counter()
 res, run = run_pipeline("embed", overrides={{"input": str(src), "key": "bench-scale-key", "message": "(c) bench",
@@ -68,9 +68,9 @@ def run_case(src: Path) -> dict:
 
 def make_inputs(args, folder: Path) -> list[tuple[str, Path]]:
     sys.path.insert(0, str(ROOT))
-    from plugins.attack.connectivity import subdivide
-    from plugins.io import read_mesh, write_mesh
-    from plugins.io.synthetic import synthetic_shape
+    from meshmark.plugins.attack.connectivity import subdivide
+    from meshmark.plugins.io import read_mesh, write_mesh
+    from meshmark.plugins.io.synthetic import synthetic_shape
 
     cases = []
     for level in range(4, args.max_level + 1):

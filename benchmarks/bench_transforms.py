@@ -21,11 +21,11 @@ from scipy.spatial import ConvexHull
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from plugins.sample import locate_on_sphere, sample_surface  # noqa: E402
-from plugins.sphere import hierarchy as hierarchy_module  # noqa: E402
-from plugins.sphere import locate_in_hierarchy, subdivided_sphere  # noqa: E402
-from plugins.wavelet import SCHEMES, SphericalHarmonics, spherical_wavelet  # noqa: E402
-from plugins.wavelet.harmonics import default_fit_level  # noqa: E402
+from meshmark.plugins.sample import locate_on_sphere, sample_surface  # noqa: E402
+from meshmark.plugins.sphere import hierarchy as hierarchy_module  # noqa: E402
+from meshmark.plugins.sphere import locate_in_hierarchy, subdivided_sphere  # noqa: E402
+from meshmark.plugins.wavelet import SCHEMES, SphericalHarmonics, spherical_wavelet  # noqa: E402
+from meshmark.plugins.wavelet.harmonics import default_fit_level  # noqa: E402
 
 CLOCK = time.perf_counter
 

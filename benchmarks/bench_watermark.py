@@ -25,12 +25,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from plugins import api  # noqa: E402
-from plugins.attack import codec, connectivity, geometric, noise  # noqa: E402
-from plugins.attack.presets import PAPER_ATTACKS, apply_preset  # noqa: E402
-from plugins.io import read_mesh  # noqa: E402
-from plugins.register.icp import align, apply_transform  # noqa: E402
-from plugins.watermark.extract import decode_reading, read_suspect  # noqa: E402
+from meshmark.plugins import api  # noqa: E402
+from meshmark.plugins.attack import codec, connectivity, geometric, noise  # noqa: E402
+from meshmark.plugins.attack.presets import PAPER_ATTACKS, apply_preset  # noqa: E402
+from meshmark.plugins.io import read_mesh  # noqa: E402
+from meshmark.plugins.register.icp import align, apply_transform  # noqa: E402
+from meshmark.plugins.watermark.extract import decode_reading, read_suspect  # noqa: E402
 
 MODELS = ROOT.parent / "shared" / "models"
 KEY = "benchmark key: correct horse battery staple"
@@ -57,7 +57,7 @@ ATTACKS = {
 
 def extract(Va, Fa, marked, key=KEY, verify=True):
     """Register + extract through the same function the pipeline stage uses."""
-    from plugins.watermark.extract import extract_marks
+    from meshmark.plugins.watermark.extract import extract_marks
 
     ref = marked.record.reference
     al = align(Va, Fa, ref.V, ref.F)
@@ -120,7 +120,7 @@ def command_times(path: Path, repeats=3):
                            check=True, capture_output=True)
             emb.append(time.perf_counter() - t)
             sus = Path(tmp) / f"s{i}.ply"
-            from plugins.io import write_mesh
+            from meshmark.plugins.io import write_mesh
 
             Vm, Fm, _ = read_mesh(out)
             Va, Fa = geometric.scale(Vm, Fm, (0.6, 2.0, 3.0))  # an affine case

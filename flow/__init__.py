@@ -1,7 +1,7 @@
 """flow: the small streaming DAG engine under meshmark. It knows nothing about meshes."""
 
-from flow.hookspecs import hookimpl
-from flow.stage import Emit, Param, StageContext, StageSpec, stage
+from meshmark.flow.hookspecs import hookimpl
+from meshmark.flow.stage import Emit, Param, StageContext, StageSpec, stage
 
 __all__ = ["stage", "Emit", "Param", "StageContext", "StageSpec", "hookimpl", "__version__"]
-__version__ = "0.1.0"
+from meshmark import __version__

@@ -12,10 +12,10 @@ import os
 import sys
 import warnings
 
-from flow import __version__
-from flow.config import parse_overrides
-from flow.errors import ConfigError, MeshmarkError
-from flow.execute import build_graph, executors, run_pipeline
+from meshmark.flow import __version__
+from meshmark.flow.config import parse_overrides
+from meshmark.flow.errors import ConfigError, MeshmarkError
+from meshmark.flow.execute import build_graph, executors, run_pipeline
 
 __all__ = ["main", "build_parser"]
 
@@ -147,7 +147,7 @@ def build_parser(plugins=None) -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or os.environ.get("MESHMARK_DEBUG")
-    from flow.plugins import load_plugins
+    from meshmark.flow.plugins import load_plugins
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)

@@ -34,11 +34,10 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-
-from flow.errors import ConfigError, Problem, RegistryError, did_you_mean
-from flow.graph import Graph, Node, Ref, build_order
-from flow.registry import StageRegistry
-from flow.stage import StageSpec
+from meshmark.flow.errors import ConfigError, Problem, RegistryError, did_you_mean
+from meshmark.flow.graph import Graph, Node, Ref, build_order
+from meshmark.flow.registry import StageRegistry
+from meshmark.flow.stage import StageSpec
 
 __all__ = ["load_pipeline", "parse_overrides", "check_type", "TOP_KEYS", "NODE_KEYS"]
 

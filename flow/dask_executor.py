@@ -2,7 +2,7 @@
 
 The same code as the local executor does the work, split where the data lives:
 
-* on the client (where the run started): the source is pulled lazily (:func:`flow.runner.iterate_source`),
+* on the client (where the run started): the source is pulled lazily (:func:`meshmark.flow.runner.iterate_source`),
   and the sinks (:class:`flow.runner.SinkSet`) receive each item's ``sink_calls`` in source order, then
   ``close()`` once;
 * on each worker: one :class:`flow.runner.ItemProcessor` per run, built lazily on the worker's first item and
@@ -11,7 +11,7 @@ The same code as the local executor does the work, split where the data lives:
 
 Only plain data travels: the graph and settings (dataclasses) and a picklable *registry factory* that rebuilds
 the stage registry on the worker (default :func:`default_registry`: the same plugins, entry points and
-environment as :func:`flow.plugins.load_plugins`). Each task carries its source value; the result carries the
+environment as :func:`meshmark.flow.plugins.load_plugins`). Each task carries its source value; the result carries the
 per-item stats and failures, the values the sinks consume and the outputs named in ``settings.collect``; no
 other intermediate leaves the worker.
 
@@ -34,11 +34,10 @@ from typing import Any
 
 import cloudpickle
 from distributed import Client, KilledWorker, LocalCluster
-
-from flow.errors import MeshmarkError
-from flow.graph import Graph
-from flow.registry import StageRegistry
-from flow.runner import (
+from meshmark.flow.errors import MeshmarkError
+from meshmark.flow.graph import Graph
+from meshmark.flow.registry import StageRegistry
+from meshmark.flow.runner import (
     Failure,
     ItemProcessor,
     NodeStats,
@@ -64,8 +63,8 @@ if threading.current_thread() is threading.main_thread():
 
 
 def default_registry() -> StageRegistry:
-    """The stage registry of :func:`flow.plugins.load_plugins` (rebuilt on each worker)."""
-    from flow.plugins import load_plugins
+    """The stage registry of :func:`meshmark.flow.plugins.load_plugins` (rebuilt on each worker)."""
+    from meshmark.flow.plugins import load_plugins
 
     return load_plugins().registry
 
@@ -222,7 +221,7 @@ class DaskExecutor:
 
     def run(self, graph: Graph, registry: StageRegistry, settings: RunSettings, *, progress=None,
             on_item=None, source_items: Iterable | None = None) -> RunResult:
-        from flow.progress import NullProgress
+        from meshmark.flow.progress import NullProgress
 
         progress = progress or NullProgress()
         t_start = time.perf_counter()

@@ -5,13 +5,13 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from flow.config import load_pipeline
-from flow.errors import MeshmarkError, did_you_mean
-from flow.graph import Graph
-from flow.plugins import PluginSet, load_plugins
-from flow.progress import make_progress
-from flow.rundir import RunFolder, default_run_dir
-from flow.runner import LocalExecutor, RunResult, RunSettings
+from meshmark.flow.config import load_pipeline
+from meshmark.flow.errors import MeshmarkError, did_you_mean
+from meshmark.flow.graph import Graph
+from meshmark.flow.plugins import PluginSet, load_plugins
+from meshmark.flow.progress import make_progress
+from meshmark.flow.rundir import RunFolder, default_run_dir
+from meshmark.flow.runner import LocalExecutor, RunResult, RunSettings
 
 __all__ = ["resolve_pipeline", "build_graph", "run_pipeline", "executors"]
 
@@ -21,7 +21,7 @@ def executors() -> dict:
 
     def dask_factory(**kw):
         try:
-            from flow.dask_executor import DaskExecutor
+            from meshmark.flow.dask_executor import DaskExecutor
         except ImportError as exc:  # pragma: no cover - depends on the extra
             raise MeshmarkError(
                 f"the dask executor needs the 'distributed' extra: pip install 'meshmark[distributed]' ({exc})"

@@ -1,7 +1,8 @@
 """Build the plugin manager: built-in plugins first, then entry points, each load guarded.
 
-* Built-in stage families are plugins named ``meshmark.<family>``, registered through the same
-  ``meshmark_register_stages`` hook as third-party ones.
+* Built-in plugins are listed explicitly, as pytest lists its ``default_plugins``:
+  :data:`meshmark.plugins.DEFAULT_PLUGINS` names each one (``meshmark.<family>``) and its module, and each
+  module implements the same ``meshmark_register_stages`` hook as a third-party plugin does.
 * Third-party packages declare ``[project.entry-points."meshmark.plugins"] name = "module"``.
 * ``MESHMARK_DISABLE_PLUGINS=name,...`` blocks plugins (built-in or not) by name.
 * A broken entry point is reported by distribution, version and entry point with its traceback
@@ -14,19 +15,15 @@ import dataclasses
 import importlib
 import importlib.metadata as md
 import os
-import pkgutil
 import traceback
 import warnings
 
 import pluggy
-
-from flow import hookspecs
-from flow.errors import PluginError
-from flow.hookspecs import hookimpl
-from flow.registry import StageRegistry
+from meshmark.flow import hookspecs
+from meshmark.flow.errors import PluginError
+from meshmark.flow.registry import StageRegistry
 
 ENTRY_POINT_GROUP = "meshmark.plugins"
-BUILTIN_PACKAGE = "plugins"
 
 __all__ = ["PluginLoadError", "PluginSet", "load_plugins", "ENTRY_POINT_GROUP"]
 
@@ -57,25 +54,6 @@ class PluginInfo:
     builtin: bool
 
 
-class _FamilyPlugin:
-    """Wraps a built-in ``plugins/<family>/stages.py`` module as a pluggy plugin."""
-
-    def __init__(self, module):
-        self.module = module
-
-    @hookimpl
-    def meshmark_register_stages(self, registry):
-        registry.add_module(self.module)
-
-
-class _PipelinesPlugin:
-    @hookimpl
-    def meshmark_pipeline_dirs(self):
-        import pipelines
-
-        return [pipelines.DIR]
-
-
 @dataclasses.dataclass
 class PluginSet:
     """The loaded plugins and the registry they filled."""
@@ -101,14 +79,15 @@ def _strict() -> bool:
     return os.environ.get("MESHMARK_STRICT_PLUGINS", "") not in ("", "0", "false", "no")
 
 
-def builtin_families() -> list[str]:
-    pkg = importlib.import_module(BUILTIN_PACKAGE)
-    return sorted(m.name for m in pkgutil.iter_modules(pkg.__path__) if m.ispkg)
+def default_plugins() -> tuple[tuple[str, str], ...]:
+    """The built-in plugins, ``(name, module)`` in registration order."""
+    from meshmark.plugins import DEFAULT_PLUGINS
+
+    return DEFAULT_PLUGINS
 
 
 def _meshmark_version() -> str:
-    import flow
-
+    from meshmark import flow
     return flow.__version__
 
 
@@ -140,33 +119,16 @@ def load_plugins(*, entry_points: bool = True, builtins: bool = True, extra: dic
         errors.append(err)
 
     if builtins:
-        pm.register(_PipelinesPlugin(), name="meshmark.pipelines")
-        for family in builtin_families():
-            name = f"meshmark.{family}"
+        for name, modname in default_plugins():
             if name in blocked:
                 continue
-            modname = f"{BUILTIN_PACKAGE}.{family}.stages"
             try:
                 module = importlib.import_module(modname)
-            except ModuleNotFoundError as exc:
-                if exc.name == modname:
-                    continue  # a family without stages
-                report(PluginLoadError(name, "meshmark", version, modname, repr(exc), traceback.format_exc()))
-                continue
             except Exception as exc:  # noqa: BLE001 - reported, never swallowed silently
                 report(PluginLoadError(name, "meshmark", version, modname, repr(exc), traceback.format_exc()))
                 continue
-            pm.register(_FamilyPlugin(module), name=name)
+            pm.register(module, name=name)
             infos[name] = PluginInfo(name, "meshmark", version, True)
-
-    if builtins and "meshmark.commands" not in blocked:
-        try:
-            commands = importlib.import_module(f"{BUILTIN_PACKAGE}.commands")
-        except ModuleNotFoundError:
-            commands = None
-        if commands is not None:
-            pm.register(commands, name="meshmark.commands")
-            infos["meshmark.commands"] = PluginInfo("meshmark.commands", "meshmark", version, True)
 
     if entry_points:
         for ep in md.entry_points(group=ENTRY_POINT_GROUP):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import contextlib
 import types
 
-from flow.errors import RegistryError, did_you_mean
-from flow.stage import STAGE_ATTR, StageSpec
+from meshmark.flow.errors import RegistryError, did_you_mean
+from meshmark.flow.stage import STAGE_ATTR, StageSpec
 
 __all__ = ["StageRegistry"]
 

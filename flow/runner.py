@@ -30,9 +30,9 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from flow.graph import Graph, Node
-from flow.registry import StageRegistry
-from flow.stage import Emit, StageContext, StageSpec
+from meshmark.flow.graph import Graph, Node
+from meshmark.flow.registry import StageRegistry
+from meshmark.flow.stage import Emit, StageContext, StageSpec
 
 __all__ = [
     "Failure",
@@ -470,7 +470,7 @@ class LocalExecutor:
                              source_items=source_items)
 
     def _run(self, graph, registry, settings, *, progress, on_item, source_items) -> RunResult:
-        from flow.progress import NullProgress
+        from meshmark.flow.progress import NullProgress
 
         progress = progress or NullProgress()
         t_start = time.perf_counter()

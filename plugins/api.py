@@ -5,7 +5,7 @@ Each function runs the same shipped pipeline as the command line (``pipelines/em
 
 Example
 -------
->>> from plugins import api
+>>> from meshmark.plugins import api
 >>> V, F = api.synthetic_mesh()
 >>> marked = api.embed((V, F), key="my secret", message="(c) ACME 2026")
 >>> found = api.extract((marked.mesh.V, marked.mesh.F), marked.record, key="my secret")
@@ -20,11 +20,10 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-
-from flow import Emit
-from flow.errors import MeshmarkError
-from flow.execute import run_pipeline
-from plugins.mesh import Mesh
+from meshmark.flow import Emit
+from meshmark.flow.errors import MeshmarkError
+from meshmark.flow.execute import run_pipeline
+from meshmark.plugins.mesh import Mesh
 
 __all__ = ["embed", "extract", "inspect", "synthetic_mesh", "StageFailed"]
 
@@ -35,7 +34,7 @@ class StageFailed(MeshmarkError):
 
 def synthetic_mesh(level: int = 5, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """meshmark's built-in test shape (closed, genus 0, detail at several scales)."""
-    from plugins.io.synthetic import synthetic_shape
+    from meshmark.plugins.io.synthetic import synthetic_shape
 
     return synthetic_shape(level=level, seed=seed)
 
@@ -155,8 +154,8 @@ def extract(suspect, record, *, key: str, threshold: float = 1e-6, affine: bool 
     plugins.watermark.extract.Extraction
         ``.detected``, ``.p_value``, ``.payload``, ``.message``, ``.bit_string()``, ``.summary()``.
     """
-    from plugins.watermark import record as R
-    from plugins.watermark.embed import WatermarkRecord
+    from meshmark.plugins.watermark import record as R
+    from meshmark.plugins.watermark.embed import WatermarkRecord
 
     if not key:
         raise ValueError("a non-empty key is required")

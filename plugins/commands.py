@@ -1,6 +1,6 @@
 """The mesh commands of the CLI: ``embed``, ``extract``, ``inspect`` (and the compressor's).
 
-Each is a thin wrapper over :mod:`plugins.api`, which runs the shipped pipelines.
+Each is a thin wrapper over :mod:`meshmark.plugins.api`, which runs the shipped pipelines.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import sys
 import time
 from pathlib import Path
 
-from flow import hookimpl
-from flow.config import parse_overrides
+from meshmark.flow import hookimpl
+from meshmark.flow.config import parse_overrides
 
 KEY_HELP = "the secret key (or --key-file FILE, or the MESHMARK_KEY environment variable)"
 
@@ -33,7 +33,7 @@ def _add_key(p):
 
 
 def cmd_embed(args, plugins) -> int:
-    from plugins import api
+    from meshmark.plugins import api
 
     t0 = time.perf_counter()
     given = [x for x in (args.message, args.image, args.bits) if x]
@@ -70,8 +70,8 @@ def cmd_embed(args, plugins) -> int:
 
 
 def cmd_extract(args, plugins) -> int:
-    from plugins import api
-    from plugins.watermark.payload import write_png
+    from meshmark.plugins import api
+    from meshmark.plugins.watermark.payload import write_png
 
     t0 = time.perf_counter()
     if not Path(args.suspect).exists():
@@ -105,7 +105,7 @@ def cmd_extract(args, plugins) -> int:
 
 
 def cmd_inspect(args, plugins) -> int:
-    from plugins import api
+    from meshmark.plugins import api
 
     if not Path(args.mesh).exists():
         raise FileNotFoundError(f"mesh {args.mesh!r} not found")
@@ -136,7 +136,7 @@ def cmd_inspect(args, plugins) -> int:
 
 
 def cmd_compress(args, plugins) -> int:
-    from plugins.compress.mmz import compress_file
+    from meshmark.plugins.compress.mmz import compress_file
 
     if Path(args.output).resolve() == Path(args.input).resolve():
         raise ValueError(f"refusing to overwrite the input {args.input!r}")
@@ -151,7 +151,7 @@ def cmd_compress(args, plugins) -> int:
 
 
 def cmd_decompress(args, plugins) -> int:
-    from plugins.compress.mmz import decompress_file
+    from meshmark.plugins.compress.mmz import decompress_file
 
     report = decompress_file(args.input, args.output, force=args.force)
     if args.json:
@@ -163,7 +163,7 @@ def cmd_decompress(args, plugins) -> int:
 
 def cmd_train_compressor(args, plugins) -> int:
     try:
-        from plugins.compress.train import main
+        from meshmark.plugins.compress.train import main
     except ImportError as exc:  # pragma: no cover - depends on the extra
         raise ValueError(f"training needs the 'train' extra: pip install 'meshmark[train]' ({exc})") from exc
     argv = ["--out", args.out, "--seed", str(args.seed), "--epochs", str(args.epochs), "--hidden", *map(str, args.hidden)]

@@ -46,7 +46,7 @@ def octahedron():
 
 def star_mesh(seed=0, levels=3):
     """A star-shaped, asymmetric closed mesh: a subdivided octahedron pushed out by seeded bumps."""
-    from plugins.attack.connectivity import midpoint_subdivide
+    from meshmark.plugins.attack.connectivity import midpoint_subdivide
 
     V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=float)
     F = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])

@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 from conftest import star_mesh
-
-from plugins.attack import PAPER_ATTACK_VARIANTS, PAPER_ATTACKS, apply_preset, draco
+from meshmark.plugins.attack import PAPER_ATTACK_VARIANTS, PAPER_ATTACKS, apply_preset, draco
 
 pytest.importorskip("DracoPy")
 

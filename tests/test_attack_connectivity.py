@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 from conftest import star_mesh
-
-from plugins.attack import crop, reorder, simplify, subdivide
-from plugins.attack.connectivity import face_areas, remove_unreferenced
+from meshmark.plugins.attack import crop, reorder, simplify, subdivide
+from meshmark.plugins.attack.connectivity import face_areas, remove_unreferenced
 
 
 def oriented_faces(V, F):

@@ -3,8 +3,14 @@
 import numpy as np
 import pytest
 from conftest import star_mesh
-
-from plugins.attack import PAPER_ATTACKS, random_similarity, rotate, rotation_matrix, scale, translate
+from meshmark.plugins.attack import (
+    PAPER_ATTACKS,
+    random_similarity,
+    rotate,
+    rotation_matrix,
+    scale,
+    translate,
+)
 
 
 def edge_lengths(V, F):

@@ -2,10 +2,9 @@
 
 import numpy as np
 import pytest
-
-from flow.stage import STAGE_ATTR
-from plugins.attack import stages
-from plugins.mesh import Mesh
+from meshmark.flow.stage import STAGE_ATTR
+from meshmark.plugins.attack import stages
+from meshmark.plugins.mesh import Mesh
 
 
 def spec_of(fn):
@@ -43,7 +42,7 @@ CASES = [
 
 @pytest.mark.parametrize("fn,params", CASES, ids=[f.__name__ for f, _ in CASES])
 def test_stage_returns_new_mesh_with_meta(fn, params, octahedron):
-    from plugins.attack.connectivity import midpoint_subdivide
+    from meshmark.plugins.attack.connectivity import midpoint_subdivide
 
     V, F = midpoint_subdivide(*octahedron, 2)
     mesh = Mesh(V, F, name="octa", meta={"source": "test"})
@@ -62,7 +61,7 @@ def test_stage_returns_new_mesh_with_meta(fn, params, octahedron):
 
 @pytest.mark.parametrize("fn,params", CASES, ids=[f.__name__ for f, _ in CASES])
 def test_stage_deterministic(fn, params, octahedron):
-    from plugins.attack.connectivity import midpoint_subdivide
+    from meshmark.plugins.attack.connectivity import midpoint_subdivide
 
     mesh = Mesh(*midpoint_subdivide(*octahedron, 2), name="octa")
     a, b = fn(mesh, **params), fn(mesh, **params)

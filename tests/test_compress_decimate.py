@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from plugins.compress.decimate import DecimationError, _drop_back_to_back, decimate_mesh, topology_report
-from plugins.compress.train import _icosphere, synthetic_shapes
+from meshmark.plugins.compress.decimate import (
+    DecimationError,
+    _drop_back_to_back,
+    decimate_mesh,
+    topology_report,
+)
+from meshmark.plugins.compress.train import _icosphere, synthetic_shapes
 
 from .conftest import shared_model
 

@@ -11,8 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from plugins.compress.mlff import (
+from meshmark.plugins.compress.mlff import (
     DEFAULT_MODEL,
     ModelError,
     denormalize_vertices,

@@ -8,8 +8,7 @@ import zlib
 
 import numpy as np
 import pytest
-
-from plugins.compress import (
+from meshmark.plugins.compress import (
     CompressedFileError,
     compress_file,
     compress_mesh,
@@ -19,8 +18,15 @@ from plugins.compress import (
     read_header,
     topology_report,
 )
-from plugins.compress.mmz import MAGIC, _unzigzag, _varint_decode, _varint_encode, _zigzag, read_mesh_file
-from plugins.compress.train import _icosphere, synthetic_shapes
+from meshmark.plugins.compress.mmz import (
+    MAGIC,
+    _unzigzag,
+    _varint_decode,
+    _varint_encode,
+    _zigzag,
+    read_mesh_file,
+)
+from meshmark.plugins.compress.train import _icosphere, synthetic_shapes
 
 from .conftest import shared_model
 
@@ -65,7 +71,7 @@ def test_residual_bounds_the_error(blob, residual_bits):
     half = np.asarray(info["half_extent"])
     bound = 0.5 * 2.0 / 2**residual_bits * half * (1 + 1e-3) + 1e-6 * half  # half a step per axis (+ float32)
     # decoded vertices against the decimated ones, in the file's vertex order
-    from plugins.compress.decimate import decimate_mesh
+    from meshmark.plugins.compress.decimate import decimate_mesh
 
     Vd, _, _ = decimate_mesh(V, F, face_ratio=0.3)
     # match by nearest decimated vertex: the file reorders vertices

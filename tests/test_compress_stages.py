@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import pytest
-
-from flow import StageContext
-from flow.stage import STAGE_ATTR
-from plugins.compress import stages
-from plugins.compress.decimate import topology_report
-from plugins.compress.train import _icosphere
-from plugins.mesh import Mesh
+from meshmark.flow import StageContext
+from meshmark.flow.stage import STAGE_ATTR
+from meshmark.plugins.compress import stages
+from meshmark.plugins.compress.decimate import topology_report
+from meshmark.plugins.compress.train import _icosphere
+from meshmark.plugins.mesh import Mesh
 
 
 @pytest.fixture

@@ -6,12 +6,11 @@ import json
 
 import numpy as np
 import pytest
-
-from plugins.compress.train import synthetic_shapes, train_compressor
+from meshmark.plugins.compress.train import synthetic_shapes, train_compressor
 
 
 def test_synthetic_corpus_is_deterministic_and_closed():
-    from plugins.compress.decimate import topology_report
+    from meshmark.plugins.compress.decimate import topology_report
 
     a = synthetic_shapes(seed=1, n_shapes=4, subdivisions=2)
     b = synthetic_shapes(seed=1, n_shapes=4, subdivisions=2)
@@ -35,7 +34,7 @@ def test_bad_training_arguments(tmp_path, kwargs, match):
 
 def test_tiny_training_is_deterministic_and_exports_matching_onnx(tmp_path):
     torch = pytest.importorskip("torch", reason="torch not installed (the 'train' extra)")
-    from plugins.compress.mlff import load_model
+    from meshmark.plugins.compress.mlff import load_model
 
     kw = {"epochs": 30, "n_shapes": 4, "subdivisions": 2, "seed": 7}
     card = train_compressor(tmp_path / "a", **kw)
@@ -59,7 +58,7 @@ def test_tiny_training_is_deterministic_and_exports_matching_onnx(tmp_path):
 
 def test_training_on_mesh_files(tmp_path, octahedron):
     pytest.importorskip("torch", reason="torch not installed (the 'train' extra)")
-    from plugins.compress.train import _icosphere
+    from meshmark.plugins.compress.train import _icosphere
 
     V, F = _icosphere(2)
     path = tmp_path / "ball.obj"

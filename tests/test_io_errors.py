@@ -7,13 +7,12 @@ import pickle
 import struct
 import time
 
+import meshmark.plugins.io.dispatch as dispatch
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-import plugins.io.dispatch as dispatch
-from plugins.io import MeshFormatError, read_mesh, synthetic_shape, write_mesh
+from meshmark.plugins.io import MeshFormatError, read_mesh, synthetic_shape, write_mesh
 
 QUAD_OBJ = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n"
 

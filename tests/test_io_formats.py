@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from plugins.io import MeshFormatError, read_mesh, synthetic_shape, write_mesh
-from plugins.io.stl import merge_identical_corners
+from meshmark.plugins.io import MeshFormatError, read_mesh, synthetic_shape, write_mesh
+from meshmark.plugins.io.stl import merge_identical_corners
 
 try:
     from conftest import shared_model

@@ -7,12 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from flow import Emit, StageContext
-from flow.stage import STAGE_ATTR
-from plugins.io import read_mesh, synthetic_shape, write_mesh
-from plugins.io.stages import read_meshes, synthetic, write
-from plugins.mesh import Mesh
+from meshmark.flow import Emit, StageContext
+from meshmark.flow.stage import STAGE_ATTR
+from meshmark.plugins.io import read_mesh, synthetic_shape, write_mesh
+from meshmark.plugins.io.stages import read_meshes, synthetic, write
+from meshmark.plugins.mesh import Mesh
 
 
 @pytest.fixture

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from plugins.io import icosphere, synthetic_shape
+from meshmark.plugins.io import icosphere, synthetic_shape
 
 
 def _edges(F):

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from plugins.mesh import Mesh, bounding_box_diagonal
-from plugins.metric import (
+from meshmark.plugins.mesh import Mesh, bounding_box_diagonal
+from meshmark.plugins.metric import (
     geometric_error,
     hausdorff_distance,
     mrms,
@@ -16,7 +15,7 @@ from plugins.metric import (
     vertex_displacement,
     vertex_hausdorff,
 )
-from plugins.metric.stages import distortion
+from meshmark.plugins.metric.stages import distortion
 
 
 def sphere(levels: int = 3):

@@ -6,10 +6,15 @@ import math
 
 import numpy as np
 import pytest
-
-from plugins.mesh import Mesh
-from plugins.metric import compression_ratio, mean_squared_error, mse_sum, paper_vertex_snr, vertex_snr
-from plugins.metric.stages import compression
+from meshmark.plugins.mesh import Mesh
+from meshmark.plugins.metric import (
+    compression_ratio,
+    mean_squared_error,
+    mse_sum,
+    paper_vertex_snr,
+    vertex_snr,
+)
+from meshmark.plugins.metric.stages import compression
 
 
 def test_mse_and_snr_known(octahedron):

@@ -6,10 +6,9 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from meshmark.plugins.metric import bit_error_rate, bit_errors, detection_p_value, survival_rate
+from meshmark.plugins.metric.stages import ber
 from scipy.stats import binom
-
-from plugins.metric import bit_error_rate, bit_errors, detection_p_value, survival_rate
-from plugins.metric.stages import ber
 
 
 def test_ber_known_arrays():

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from plugins.parameterize import (
+from meshmark.plugins.parameterize import (
     TopologyError,
     check_sphere_topology,
     conformal_sphere,
@@ -14,8 +13,8 @@ from plugins.parameterize import (
     progressive_sphere,
     radial_sphere,
 )
-from plugins.parameterize.diagnostics import count_flipped, spherical_triangle_areas
-from plugins.parameterize.moebius import align_rotation, moebius_boost, weighted_centroid
+from meshmark.plugins.parameterize.diagnostics import count_flipped, spherical_triangle_areas
+from meshmark.plugins.parameterize.moebius import align_rotation, moebius_boost, weighted_centroid
 
 
 def icosphere(levels: int = 2):
@@ -84,7 +83,7 @@ def test_moebius_center_is_idempotent_and_centres():
     w = rng.uniform(0.5, 2.0, len(F))
     S0 = moebius_boost(V, np.array([0.5, -0.2, 0.3]))
     S1 = moebius_center(S0, F, weights=w)
-    from plugins.parameterize.moebius import vertex_weights_from_faces
+    from meshmark.plugins.parameterize.moebius import vertex_weights_from_faces
 
     assert np.linalg.norm(weighted_centroid(S1, vertex_weights_from_faces(F, len(V), w))) < 1e-10
     S2 = moebius_center(S1, F, weights=w)
@@ -172,7 +171,7 @@ def _jittered_icosphere(levels=3, scale=0.01, seed=0):
 
 
 def test_mean_value_weights_reproduce_a_valid_map():
-    from plugins.parameterize.conformal import mean_value_weights, uniform_adjacency
+    from meshmark.plugins.parameterize.conformal import mean_value_weights, uniform_adjacency
 
     _, F, S = _jittered_icosphere()
     assert count_flipped(S, F) == 0
@@ -193,7 +192,7 @@ def test_mean_value_weights_reproduce_a_valid_map():
 
 
 def test_half_edge_slots_match_the_generic_path():
-    from plugins.parameterize.conformal import half_edge_slots, mean_value_weights, uniform_adjacency
+    from meshmark.plugins.parameterize.conformal import half_edge_slots, mean_value_weights, uniform_adjacency
 
     _, F, S = _jittered_icosphere(2)
     slots = half_edge_slots(F, len(S))
@@ -208,8 +207,7 @@ def test_half_edge_slots_match_the_generic_path():
 
 def test_voronoi_mass_matches_libigl():
     import igl
-
-    from plugins.parameterize.conformal import voronoi_mass
+    from meshmark.plugins.parameterize.conformal import voronoi_mass
 
     V, F = icosphere(3)
     rng = np.random.default_rng(1)
@@ -221,7 +219,7 @@ def test_voronoi_mass_matches_libigl():
 
 
 def test_mean_value_untangle_repairs_a_fold_locally():
-    from plugins.parameterize.conformal import spherical_untangle
+    from meshmark.plugins.parameterize.conformal import spherical_untangle
 
     V, F = icosphere(3)
     S0 = moebius_boost(V, np.array([0.0, 0.0, 0.6]))  # a valid map with a strong density gradient
@@ -239,8 +237,8 @@ def test_mean_value_untangle_repairs_a_fold_locally():
 
 
 def test_reweighted_tutte_starts_in_equilibrium_from_mean_value_weights():
-    from plugins.parameterize import reweighted_tutte
-    from plugins.parameterize.conformal import mean_value_weights
+    from meshmark.plugins.parameterize import reweighted_tutte
+    from meshmark.plugins.parameterize.conformal import mean_value_weights
 
     V, F = icosphere(3)
     S0 = moebius_boost(V, np.array([0.0, 0.0, 0.6]))

@@ -10,22 +10,21 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from conftest import shared_model  # noqa: E402
-
-from flow import StageContext  # noqa: E402
-from plugins.mesh import Mesh  # noqa: E402
-from plugins.parameterize import SphericalMesh, TopologyError  # noqa: E402
-from plugins.parameterize.stages import sphere_cmcf, sphere_progressive, sphere_radial  # noqa: E402
+from meshmark.flow import StageContext  # noqa: E402
+from meshmark.plugins.mesh import Mesh  # noqa: E402
+from meshmark.plugins.parameterize import SphericalMesh, TopologyError  # noqa: E402
+from meshmark.plugins.parameterize.stages import sphere_cmcf, sphere_progressive, sphere_radial  # noqa: E402
 
 
 def read_mesh(path):
-    from plugins.io import read_mesh as read
+    from meshmark.plugins.io import read_mesh as read
 
     return read(path)[:2]
 
 
 def filled(V, F):
     """The mesh as meshmark prepares it (unreferenced vertices dropped, holes filled)."""
-    from plugins.prepare import prepare_mesh
+    from meshmark.plugins.prepare import prepare_mesh
 
     p = prepare_mesh(V, F)
     return p.V, p.F
@@ -55,7 +54,7 @@ def test_progressive_small_model():
 
 
 def test_area_correction_beats_conformal():
-    from plugins.parameterize import conformal_sphere, parameterization_diagnostics
+    from meshmark.plugins.parameterize import conformal_sphere, parameterization_diagnostics
 
     V, F = read_mesh(shared_model("spot.obj"))
     conformal = parameterization_diagnostics(V, F, conformal_sphere(V, F, area_correction=False))
@@ -118,8 +117,8 @@ def test_large_models_bijective(name, max_low_density):
 def test_scale_preserving_untangle_keeps_density():
     """``length_power=2`` repairs the scattered folds of a prolonged map without spreading its
     compressed regions (uniform local Tutte relaxation does)."""
-    from plugins.parameterize import conformal_sphere, parameterization_diagnostics
-    from plugins.parameterize.conformal import (
+    from meshmark.plugins.parameterize import conformal_sphere, parameterization_diagnostics
+    from meshmark.plugins.parameterize.conformal import (
         decimate_for_hierarchy,
         normalize_surface,
         outward_faces,
@@ -166,7 +165,7 @@ def test_horse_quality_does_not_depend_on_face_order():
     prolongation depends on the decimation, hence on the face order. Measured low-density area
     before the fix: 0.105 as prepared, 0.037 as read, 0.059-0.109 for other orders; now
     0.0001-0.0002 for all."""
-    from plugins.parameterize import conformal_sphere, parameterization_diagnostics
+    from meshmark.plugins.parameterize import conformal_sphere, parameterization_diagnostics
 
     V_read, F_read = read_mesh(shared_model("horse.obj"))  # inward oriented
     V, F = filled(V_read, F_read)  # as every pipeline maps it: reoriented, F_read[:, [0, 2, 1]]

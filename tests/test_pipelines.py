@@ -6,11 +6,11 @@ import json
 from pathlib import Path
 
 import pytest
+from meshmark.flow.config import load_pipeline
+from meshmark.flow.execute import run_pipeline
+from meshmark.flow.plugins import load_plugins
 
-import pipelines
-from flow.config import load_pipeline
-from flow.execute import run_pipeline
-from flow.plugins import load_plugins
+from meshmark import pipelines
 
 ROOT = Path(__file__).resolve().parents[1]
 TEST_PIPELINES = sorted((ROOT / "tests" / "pipelines").glob("*.yaml"))
@@ -77,8 +77,8 @@ def test_compress_then_decode_pipelines(tmp_path):
 
 def test_embed_extract_pipelines_with_alternatives(tmp_path):
     src = tmp_path / "in.ply"
-    from plugins.io import write_mesh
-    from plugins.io.synthetic import synthetic_shape
+    from meshmark.plugins.io import write_mesh
+    from meshmark.plugins.io.synthetic import synthetic_shape
 
     write_mesh(src, *synthetic_shape(level=4))
     result, run_dir = run_pipeline("embed", overrides={"input": str(src), "key": "k-k-k-k", "message": "hey",

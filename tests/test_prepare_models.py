@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from meshmark.plugins.prepare import MeshTopologyError, check_sphere_topology, prepare_mesh, topology_report
+from meshmark.plugins.prepare.topology import face_components
 
-from plugins.prepare import MeshTopologyError, check_sphere_topology, prepare_mesh, topology_report
-from plugins.prepare.topology import face_components
 from tests.conftest import shared_model
 
 pytestmark = pytest.mark.models

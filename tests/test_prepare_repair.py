@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from plugins.mesh import Mesh
-from plugins.prepare import (
+from meshmark.plugins.mesh import Mesh
+from meshmark.plugins.prepare import (
     MeshTopologyError,
     Prepared,
     boundary_loops,
@@ -24,6 +23,7 @@ from plugins.prepare import (
     split_pinched_vertices,
     topology_report,
 )
+
 from tests.test_prepare_topology import (
     cube,
     octa,
@@ -367,9 +367,9 @@ def test_lift_round_trip_on_prepared_mesh():
 
 
 def test_stage_prepare_wraps_prepare_mesh():
-    from flow import StageContext
-    from flow.stage import STAGE_ATTR
-    from plugins.prepare.stages import prepare
+    from meshmark.flow import StageContext
+    from meshmark.flow.stage import STAGE_ATTR
+    from meshmark.plugins.prepare.stages import prepare
 
     (spec,) = getattr(prepare, STAGE_ATTR)
     assert spec.id == "mesh.prepare:default" and spec.inputs == ("mesh",) and spec.wants_context
@@ -391,7 +391,7 @@ def test_stage_prepare_wraps_prepare_mesh():
 
 
 def test_stage_is_registered_by_the_engine():
-    from flow.plugins import load_plugins
+    from meshmark.flow.plugins import load_plugins
 
     plugins = load_plugins(entry_points=False)
     spec = plugins.registry.get("mesh.prepare", "default")
@@ -400,7 +400,7 @@ def test_stage_is_registered_by_the_engine():
 
 
 def test_flip_and_split_keeps_a_valid_triangulation():
-    from plugins.prepare.repair import _ear_clip, _flip_and_split
+    from meshmark.plugins.prepare.repair import _ear_clip, _flip_and_split
 
     rng = np.random.default_rng(3)
     k = 30
@@ -462,9 +462,8 @@ def test_prepare_refuses_moebius_strip():
 
 
 def test_refined_patch_recovers_rim_edges_delaunay_misses():
+    from meshmark.plugins.prepare.repair import _refined_patch
     from scipy.spatial import Delaunay
-
-    from plugins.prepare.repair import _refined_patch
 
     # a U with a narrow slit: the long inner wall (0.95, 0.5)-(0.95, 3) of the left arm is not Delaunay
     wall = [[1.05, y] for y in np.linspace(3, 0.5, 11)]
@@ -499,7 +498,7 @@ def test_prepare_without_orient_still_fills_consistent_holes():
 def test_prepared_connectivity_report_is_recalled_only_for_that_connectivity():
     """mesh.prepare leaves its report for the parameterizer's topology check; a changed F or
     vertex count gets no answer (the check then recomputes), the caller's arrays stay writeable."""
-    from plugins.prepare.topology import recall_report
+    from meshmark.plugins.prepare.topology import recall_report
 
     V, F = cube()
     p = prepare_mesh(V, F[1:])  # one hole to fill: the report is the repaired mesh's

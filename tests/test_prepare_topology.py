@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from plugins.prepare import MeshTopologyError, check_sphere_topology, topology_report
-from plugins.prepare.topology import edge_table, face_components, unique_rows, vertex_fans
+from meshmark.plugins.prepare import MeshTopologyError, check_sphere_topology, topology_report
+from meshmark.plugins.prepare.topology import edge_table, face_components, unique_rows, vertex_fans
 
 # ---------------------------------------------------------------------------------------------
 # meshes built by hand (also used by test_prepare_repair.py)
@@ -242,9 +241,8 @@ def test_report_is_plain_data(tetrahedron):
 def test_near_duplicate_groups_match_brute_force(seed):
     """The x-gap prefilter before the k-d tree loses no pair: same groups as all-pairs distances
     (clusters, chains a little under the radius apart, and many points sharing one x)."""
+    from meshmark.plugins.prepare.topology import duplicate_vertex_groups
     from scipy.sparse.csgraph import connected_components
-
-    from plugins.prepare.topology import duplicate_vertex_groups
 
     rng = np.random.default_rng(seed)
     base = rng.random((60, 3))
@@ -266,7 +264,7 @@ def test_report_shortcuts_agree_with_the_direct_computations(seed):
     """The report skips the duplicate-face search and the orientation classes when the edge table
     proves them empty; on random edits of closed meshes (duplicated, flipped, extra, dropped
     faces) its answers equal the direct computations."""
-    from plugins.prepare.topology import duplicate_face_mask, orientation_classes
+    from meshmark.plugins.prepare.topology import duplicate_face_mask, orientation_classes
 
     rng = np.random.default_rng(seed)
     V, F = (octa, cube, tetra)[seed % 3]()

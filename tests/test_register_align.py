@@ -4,15 +4,23 @@ re-meshing; refuses mirrors (unless allowed) and unrelated shapes; validators.""
 import numpy as np
 import pytest
 from conftest import star_mesh
-
-from plugins.attack import PAPER_ATTACKS, crop, random_similarity, reorder, rotate, scale, simplify, subdivide
-from plugins.mesh import Mesh, bounding_box_diagonal
-from plugins.register import Alignment, RegistrationError, align, apply_transform
+from meshmark.plugins.attack import (
+    PAPER_ATTACKS,
+    crop,
+    random_similarity,
+    reorder,
+    rotate,
+    scale,
+    simplify,
+    subdivide,
+)
+from meshmark.plugins.mesh import Mesh, bounding_box_diagonal
+from meshmark.plugins.register import Alignment, RegistrationError, align, apply_transform
 
 
 def mirror_symmetric_mesh(asymmetry=0.05, levels=4):
     """Bumps placed symmetrically about the plane x = 0, plus one small bump that breaks the symmetry."""
-    from plugins.attack.connectivity import midpoint_subdivide
+    from meshmark.plugins.attack.connectivity import midpoint_subdivide
 
     V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=float)
     F = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
@@ -212,8 +220,8 @@ def test_align_rejects_meshes_without_faces(octahedron):
 
 
 def test_align_stage_meta_and_geometry(star):
-    from flow.stage import STAGE_ATTR
-    from plugins.register.stages import align_stage
+    from meshmark.flow.stage import STAGE_ATTR
+    from meshmark.plugins.register.stages import align_stage
 
     (spec,) = getattr(align_stage, STAGE_ATTR)
     assert spec.id == "register.align:icp" and spec.inputs == ("suspect", "reference")
@@ -233,7 +241,7 @@ def test_align_stage_meta_and_geometry(star):
 
 
 def test_converged_residual_threshold_is_a_parameter(star):
-    from plugins.attack import laplacian_smooth
+    from meshmark.plugins.attack import laplacian_smooth
 
     V, F = star
     V1, F1 = rotate(V, F, (0, 30, 0))
@@ -248,8 +256,8 @@ def test_converged_residual_threshold_is_a_parameter(star):
 
 
 def test_align_stage_warns_when_not_converged(star):
-    from flow import StageContext
-    from plugins.register.stages import align_stage
+    from meshmark.flow import StageContext
+    from meshmark.plugins.register.stages import align_stage
 
     V, F = star
     context = StageContext(node="register")

@@ -2,10 +2,17 @@
 
 import numpy as np
 import pytest
-
-from plugins.attack import PAPER_ATTACKS, crop, random_similarity, reorder, rotate, simplify, subdivide
-from plugins.mesh import bounding_box_diagonal
-from plugins.register import align, apply_transform
+from meshmark.plugins.attack import (
+    PAPER_ATTACKS,
+    crop,
+    random_similarity,
+    reorder,
+    rotate,
+    simplify,
+    subdivide,
+)
+from meshmark.plugins.mesh import bounding_box_diagonal
+from meshmark.plugins.register import align, apply_transform
 
 try:
     from tests.conftest import shared_model

@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from plugins.report import ber_bar_figure, ber_strength_figure, displacement_figure, strength_families
-from plugins.report.figures import _closed_and_oriented, _value_scale, view_rotation
+from meshmark.plugins.report import (
+    ber_bar_figure,
+    ber_strength_figure,
+    displacement_figure,
+    strength_families,
+)
+from meshmark.plugins.report.figures import _closed_and_oriented, _value_scale, view_rotation
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -67,7 +71,7 @@ def test_orientation_check_and_rotation(octahedron, tetrahedron):
 
 
 def test_ber_bars_leave_sweeps_to_the_strength_figure(tmp_path, monkeypatch):
-    import plugins.report.figures as figures
+    import meshmark.plugins.report.figures as figures
 
     seen = []
     real = figures.pivot_table

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from plugins.report import write_report
-from plugins.report.paper import (
+from meshmark.plugins.report import write_report
+from meshmark.plugins.report.paper import (
     PAPER_ATTACKS,
     PAPER_BER_COMPRESSED,
     PAPER_BER_NORMAL,

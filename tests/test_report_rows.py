@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from plugins.report import normalize_row, normalize_rows, parse_lineage, row_columns, validate_row
+from meshmark.plugins.report import normalize_row, normalize_rows, parse_lineage, row_columns, validate_row
 
 
 def test_parse_lineage():

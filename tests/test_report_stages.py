@@ -6,11 +6,10 @@ import json
 
 import numpy as np
 import pytest
-
-from flow import StageContext
-from plugins.mesh import Mesh
-from plugins.report import write_report
-from plugins.report.stages import JsonLines, Report, displacement
+from meshmark.flow import StageContext
+from meshmark.plugins.mesh import Mesh
+from meshmark.plugins.report import write_report
+from meshmark.plugins.report.stages import JsonLines, Report, displacement
 
 PNG = b"\x89PNG\r\n\x1a\n"
 MODELS = ("bunny", "horse")
@@ -126,7 +125,7 @@ def test_report_reads_run_facts_and_item_keys(tmp_path):
 
 
 def test_merge_rows_stage():
-    from plugins.report.stages import merge_rows
+    from meshmark.plugins.report.stages import merge_rows
 
     ctx = StageContext(node="row", key="bunny/attack=noise/intensity=0.003")
     row = merge_rows({"ber": 0.1, "model": "x"}, {"hausdorff_rel": np.float64(0.01), "model": "bunny"}, domain="normal", context=ctx)

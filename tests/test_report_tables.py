@@ -5,8 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-
-from plugins.report import (
+from meshmark.plugins.report import (
     format_value,
     markdown_table,
     paper_tables,

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from meshmark.plugins.sample import locate_on_sphere, radial_barycentrics
 from scipy.spatial import ConvexHull
-
-from plugins.sample import locate_on_sphere, radial_barycentrics
 
 
 def _random_sphere_mesh(n, seed):
@@ -127,7 +126,7 @@ def test_mixed_orientation_is_still_located():
     ids=["default", "walk-only", "nearest-then-cap-search", "cap-search-only"],
 )
 def test_skinny_triangles_around_a_dense_cluster(monkeypatch, walk, nearest, cap_search):
-    import plugins.sample.locate as locate_module
+    import meshmark.plugins.sample.locate as locate_module
 
     monkeypatch.setattr(locate_module, "_WALK_STEPS", walk)
     monkeypatch.setattr(locate_module, "_NEAREST_CANDIDATES", nearest)
@@ -205,7 +204,7 @@ def test_folded_map_most_queries_uncontained_is_exact_and_linear():
 
 
 def test_cap_search_alone_finds_every_contained_query_of_a_folded_map(monkeypatch):
-    import plugins.sample.locate as locate_module
+    import meshmark.plugins.sample.locate as locate_module
 
     monkeypatch.setattr(locate_module, "_WALK_STEPS", 1)
     monkeypatch.setattr(locate_module, "_NEAREST_CANDIDATES", 0)
@@ -219,7 +218,7 @@ def test_cap_search_alone_finds_every_contained_query_of_a_folded_map(monkeypatc
 
 
 def test_search_budget_bounds_the_work(monkeypatch):
-    import plugins.sample.locate as locate_module
+    import meshmark.plugins.sample.locate as locate_module
 
     S, F = _folded_map(600, 25)
     Q = _directions(3000, 26)
@@ -236,7 +235,7 @@ def test_search_budget_bounds_the_work(monkeypatch):
 
 @pytest.mark.parametrize("tolerance", [0.0, 1e-9, 1e-3, 0.2])
 def test_cap_radius_holds_every_direction_that_passes_the_test(tolerance):
-    from plugins.sample.locate import _cap_radii
+    from meshmark.plugins.sample.locate import _cap_radii
 
     rng = np.random.default_rng(27)
     n = 3000

@@ -6,10 +6,8 @@ import pickle
 
 import numpy as np
 import pytest
-from scipy.spatial import ConvexHull
-
-from plugins.mesh import bounding_box_diagonal
-from plugins.sample import (
+from meshmark.plugins.mesh import bounding_box_diagonal
+from meshmark.plugins.sample import (
     SampledSignal,
     choose_level,
     resample_mesh,
@@ -17,7 +15,8 @@ from plugins.sample import (
     signal_to_vertices,
     vertex_normals,
 )
-from plugins.sphere import subdivided_sphere
+from meshmark.plugins.sphere import subdivided_sphere
+from scipy.spatial import ConvexHull
 
 
 def _radius(S):
@@ -160,7 +159,7 @@ def test_real_mesh_with_the_conformal_parameterization():
     from conftest import shared_model
 
     igl = pytest.importorskip("igl")
-    parameterize = pytest.importorskip("plugins.parameterize")
+    parameterize = pytest.importorskip("meshmark.plugins.parameterize")
     V, F = igl.read_triangle_mesh(str(shared_model("spot.obj")))[:2]
     S = parameterize.conformal_sphere(V, F)
     s = sample_surface(V, F, S, level=6)

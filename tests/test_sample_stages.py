@@ -5,12 +5,11 @@ from __future__ import annotations
 import types
 
 import numpy as np
-
-from flow.stage import STAGE_ATTR
-from plugins.mesh import Mesh
-from plugins.sample import SampledSignal, SphericalSampling
-from plugins.sample import stages as sample_stages
-from plugins.sphere import subdivided_sphere
+from meshmark.flow.stage import STAGE_ATTR
+from meshmark.plugins.mesh import Mesh
+from meshmark.plugins.sample import SampledSignal, SphericalSampling
+from meshmark.plugins.sample import stages as sample_stages
+from meshmark.plugins.sphere import subdivided_sphere
 
 
 def _sphere_mesh():

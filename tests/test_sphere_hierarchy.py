@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from plugins.sample.locate import locate_on_sphere
-from plugins.sphere import (
+from meshmark.plugins.sample.locate import locate_on_sphere
+from meshmark.plugins.sphere import (
     BASES,
     MAX_LEVEL,
     base_polyhedron,

@@ -6,9 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from meshmark.plugins.watermark import detect
 from scipy.ndimage import uniform_filter1d
-
-from plugins.watermark import detect
 
 
 def test_closed_form():

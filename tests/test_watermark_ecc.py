@@ -6,8 +6,7 @@ import time
 
 import numpy as np
 import pytest
-
-from plugins.watermark import ecc
+from meshmark.plugins.watermark import ecc
 
 
 def _bytes_bits(data: bytes) -> np.ndarray:

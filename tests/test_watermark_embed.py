@@ -10,13 +10,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from plugins import api
-from plugins.attack import codec, connectivity, geometric, noise
-from plugins.io import read_mesh, write_mesh
-from plugins.mesh import Mesh
-from plugins.watermark.embed import CapacityExceeded
-from plugins.watermark.record import CorruptRecordError, WrongKeyError
+from meshmark.plugins import api
+from meshmark.plugins.attack import codec, connectivity, geometric, noise
+from meshmark.plugins.io import read_mesh, write_mesh
+from meshmark.plugins.mesh import Mesh
+from meshmark.plugins.watermark.embed import CapacityExceeded
+from meshmark.plugins.watermark.record import CorruptRecordError, WrongKeyError
 
 ROOT = Path(__file__).resolve().parents[1]
 KEY = "a long and secret test key 4711"
@@ -59,7 +58,7 @@ def test_wrong_key_is_reported_as_wrong_key(marked):
 
 
 def test_wrong_key_statistic_without_key_check(marked):
-    from plugins.watermark.extract import extract_marks
+    from meshmark.plugins.watermark.extract import extract_marks
 
     found = extract_marks(marked.mesh.V, marked.mesh.F, marked.record, "another key", verify_key=False)
     assert not found.detected
@@ -91,7 +90,7 @@ def test_attack_families_decode_exactly(marked, attack):
 
 
 def test_registration_failure_refuses_to_decode(marked):
-    from plugins.io.synthetic import synthetic_shape
+    from meshmark.plugins.io.synthetic import synthetic_shape
 
     # an unrelated shape (another seed's lobes) cannot be registered: no random bits come back
     V, F = synthetic_shape(level=4, seed=99)
@@ -102,7 +101,7 @@ def test_registration_failure_refuses_to_decode(marked):
 
 
 def test_corrupt_record_is_detected(marked, tmp_path):
-    from plugins.watermark.record import write_record
+    from meshmark.plugins.watermark.record import write_record
 
     path = tmp_path / "r.mmrec"
     write_record(path, marked.record.header, marked.record.arrays, KEY, salt=marked.record.salt)
@@ -128,7 +127,7 @@ def test_image_payload_round_trip(shape, tmp_path, monkeypatch):
     img[4:16, 6:9] = 255
     img[4:7, 6:15] = 255
     Image.fromarray(img).save(tmp_path / "logo.png")
-    from plugins.watermark import spread
+    from meshmark.plugins.watermark import spread
 
     calls = []
     original = spread.plan_carriers
@@ -159,12 +158,12 @@ def test_text_payload_and_determinism(tmp_path):
 
 
 def test_paper_embedder_round_trip(shape):
-    from flow import StageContext
-    from plugins.parameterize.stages import sphere_cmcf
-    from plugins.prepare.stages import prepare
-    from plugins.sample.stages import sample
-    from plugins.watermark.stages import PayloadSpec, embed_paper
-    from plugins.wavelet.stages import analyze_butterfly
+    from meshmark.flow import StageContext
+    from meshmark.plugins.parameterize.stages import sphere_cmcf
+    from meshmark.plugins.prepare.stages import prepare
+    from meshmark.plugins.sample.stages import sample
+    from meshmark.plugins.watermark.stages import PayloadSpec, embed_paper
+    from meshmark.plugins.wavelet.stages import analyze_butterfly
 
     ctx = StageContext(node="t")
     prepared = prepare(Mesh(*shape), context=ctx)
@@ -175,7 +174,7 @@ def test_paper_embedder_round_trip(shape):
 
 
 def _cli(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "flow.cli", *args], capture_output=True, text=True, cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "meshmark.flow.cli", *args], capture_output=True, text=True, cwd=ROOT,
                           timeout=300, env={**os.environ, **kw.get("env", {})})
 
 
@@ -212,7 +211,7 @@ def test_read_back_marked_file_keeps_counts(tmp_path, marked):
 
 def test_large_mesh_verification_reads_back_by_interpolation(shape, monkeypatch):
     """Above VERIFY_EXACT_MAX vertices embed verifies by barycentric read-back: same verdict."""
-    from plugins.watermark import stages
+    from meshmark.plugins.watermark import stages
 
     monkeypatch.setattr(stages, "VERIFY_EXACT_MAX", 0)
     marked = api.embed(shape, key=KEY, bits=BITS)
@@ -223,7 +222,7 @@ def test_large_mesh_verification_reads_back_by_interpolation(shape, monkeypatch)
 def test_weak_bands_carry_chips_only_when_the_payload_needs_them(shape, monkeypatch):
     """Bands of round-trip gain below min_gain (0.15) stay unused while the strong ones hold the
     payload, and are added (down to 0.05) when it needs their capacity."""
-    from plugins.watermark import spread
+    from meshmark.plugins.watermark import spread
 
     original = spread.band_gains
 

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from plugins.watermark import keys
+from meshmark.plugins.watermark import keys
 
 
 def test_hkdf_matches_rfc5869_test_case_1():

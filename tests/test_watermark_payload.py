@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from meshmark.plugins.watermark import payload as pl
 from PIL import Image
-
-from plugins.watermark import payload as pl
 
 
 def test_text_layout_closed_form():

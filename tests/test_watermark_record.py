@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from plugins.watermark import keys
-from plugins.watermark import record as rec
+from meshmark.plugins.watermark import keys
+from meshmark.plugins.watermark import record as rec
 
 KEY = "an-unguessable-watermark-key-4711"
 

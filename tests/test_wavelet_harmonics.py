@@ -7,10 +7,9 @@ import pickle
 import numpy as np
 import pytest
 import scipy.special
-
-from plugins.sphere import subdivided_sphere
-from plugins.wavelet import SphericalHarmonics, harmonic_index, real_spherical_harmonics
-from plugins.wavelet.harmonics import default_fit_level
+from meshmark.plugins.sphere import subdivided_sphere
+from meshmark.plugins.wavelet import SphericalHarmonics, harmonic_index, real_spherical_harmonics
+from meshmark.plugins.wavelet.harmonics import default_fit_level
 
 
 def _random_directions(n, seed):

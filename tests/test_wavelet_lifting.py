@@ -6,9 +6,8 @@ import pickle
 
 import numpy as np
 import pytest
-
-from plugins.sphere import BASES, subdivided_sphere
-from plugins.wavelet import SCHEMES, scaling_integrals, spherical_wavelet
+from meshmark.plugins.sphere import BASES, subdivided_sphere
+from meshmark.plugins.wavelet import SCHEMES, scaling_integrals, spherical_wavelet
 
 LIFTED = ["linear-lifting", "butterfly-lifting"]
 

@@ -7,13 +7,12 @@ import types
 
 import numpy as np
 import pytest
-
-from flow.stage import STAGE_ATTR
-from plugins.mesh import Mesh
-from plugins.sample import stages as sample_stages
-from plugins.sphere import subdivided_sphere
-from plugins.wavelet import Coefficients, Transform
-from plugins.wavelet import stages as wavelet_stages
+from meshmark.flow.stage import STAGE_ATTR
+from meshmark.plugins.mesh import Mesh
+from meshmark.plugins.sample import stages as sample_stages
+from meshmark.plugins.sphere import subdivided_sphere
+from meshmark.plugins.wavelet import Coefficients, Transform
+from meshmark.plugins.wavelet import stages as wavelet_stages
 
 ANALYZE = {
     "linear": wavelet_stages.analyze_linear,

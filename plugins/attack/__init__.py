@@ -5,11 +5,11 @@ Laplacian smoothing, quantization), :mod:`.connectivity` (re-ordering, simplific
 cropping), :mod:`.codec` (Draco round trip), :mod:`.presets` (the paper's eight attacks).
 """
 
-from plugins.attack.codec import draco
-from plugins.attack.connectivity import crop, reorder, simplify, subdivide
-from plugins.attack.geometric import random_similarity, rotate, rotation_matrix, scale, translate
-from plugins.attack.noise import laplacian_smooth, quantize, uniform_noise
-from plugins.attack.presets import PAPER_ATTACK_VARIANTS, PAPER_ATTACKS, apply_preset
+from meshmark.plugins.attack.codec import draco
+from meshmark.plugins.attack.connectivity import crop, reorder, simplify, subdivide
+from meshmark.plugins.attack.geometric import random_similarity, rotate, rotation_matrix, scale, translate
+from meshmark.plugins.attack.noise import laplacian_smooth, quantize, uniform_noise
+from meshmark.plugins.attack.presets import PAPER_ATTACK_VARIANTS, PAPER_ATTACKS, apply_preset
 
 __all__ = [
     "translate",

@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-
-from plugins.mesh import as_mesh_arrays
+from meshmark.plugins.mesh import as_mesh_arrays
 
 __all__ = ["draco"]
 

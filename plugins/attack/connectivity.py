@@ -4,8 +4,7 @@ cropping."""
 from __future__ import annotations
 
 import numpy as np
-
-from plugins.mesh import as_mesh_arrays
+from meshmark.plugins.mesh import as_mesh_arrays
 
 __all__ = [
     "reorder",
@@ -117,7 +116,7 @@ def sqrt3_subdivide(V, F, iterations: int = 1) -> tuple[np.ndarray, np.ndarray]:
     Boundary edges are not flipped and boundary vertices are not moved (a simplification of Kobbelt's
     boundary rule).
     """
-    from plugins.attack.noise import uniform_adjacency
+    from meshmark.plugins.attack.noise import uniform_adjacency
 
     V, F = as_mesh_arrays(V, F)
     for _ in range(int(iterations)):

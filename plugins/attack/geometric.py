@@ -8,8 +8,7 @@ All transforms act about the coordinate origin (as the paper's attacks do: "tran
 from __future__ import annotations
 
 import numpy as np
-
-from plugins.mesh import as_mesh_arrays
+from meshmark.plugins.mesh import as_mesh_arrays
 
 __all__ = ["translate", "rotate", "scale", "random_similarity", "rotation_matrix", "random_rotation"]
 

@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-
-from plugins.mesh import as_mesh_arrays
+from meshmark.plugins.mesh import as_mesh_arrays
 
 __all__ = ["uniform_noise", "laplacian_smooth", "quantize", "uniform_adjacency"]
 

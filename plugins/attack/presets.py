@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from plugins.attack.codec import draco
-from plugins.attack.connectivity import subdivide
-from plugins.attack.geometric import rotate, scale, translate
+from meshmark.plugins.attack.codec import draco
+from meshmark.plugins.attack.connectivity import subdivide
+from meshmark.plugins.attack.geometric import rotate, scale, translate
 
 __all__ = ["PAPER_ATTACKS", "PAPER_ATTACK_VARIANTS", "apply_preset"]
 

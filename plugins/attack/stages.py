@@ -1,4 +1,4 @@
-"""Stages of the ``attack`` family (thin wrappers over the plain functions of :mod:`plugins.attack`).
+"""Stages of the ``attack`` family (thin wrappers over the plain functions of :mod:`meshmark.plugins.attack`).
 
 Each returns a new :class:`~plugins.mesh.Mesh` with the same name and ``meta["attack"] = {"name": ...,
 **params}``.
@@ -6,15 +6,16 @@ Each returns a new :class:`~plugins.mesh.Mesh` with the same name and ``meta["at
 
 from __future__ import annotations
 
+import sys
 from typing import Literal
 
-from flow import stage
-from plugins.attack.codec import draco
-from plugins.attack.connectivity import crop, reorder, simplify, subdivide
-from plugins.attack.geometric import random_similarity, rotate, scale, translate
-from plugins.attack.noise import laplacian_smooth, quantize, uniform_noise
-from plugins.attack.presets import apply_preset
-from plugins.mesh import Mesh
+from meshmark.flow import hookimpl, stage
+from meshmark.plugins.attack.codec import draco
+from meshmark.plugins.attack.connectivity import crop, reorder, simplify, subdivide
+from meshmark.plugins.attack.geometric import random_similarity, rotate, scale, translate
+from meshmark.plugins.attack.noise import laplacian_smooth, quantize, uniform_noise
+from meshmark.plugins.attack.presets import apply_preset
+from meshmark.plugins.mesh import Mesh
 
 PaperAttack = Literal[
     "translate-1",
@@ -115,3 +116,9 @@ def paper_stage(mesh: Mesh, *, name: PaperAttack) -> Mesh:
     """One of the paper's eight attacks (section 4.2) by name, or ``subdivide-loop`` (the smoothing reading
     of attack 7)."""
     return _attacked(mesh, apply_preset(mesh.V, mesh.F, name), "paper", preset=name)
+
+
+@hookimpl
+def meshmark_register_stages(registry) -> None:
+    """Register this family's stages: the hook every meshmark plugin implements."""
+    registry.add_module(sys.modules[__name__])

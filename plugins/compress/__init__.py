@@ -1,16 +1,16 @@
 """The paper's compressor (section 2): edge-collapse decimation + a small MLFF network, run with onnxruntime.
 
-* :mod:`plugins.compress.decimate` -- quadric edge collapse to the paper's max face ratio, with topology checks.
-* :mod:`plugins.compress.mlff` -- the shipped ONNX encoder/decoder (onnxruntime only, no torch).
-* :mod:`plugins.compress.mmz` -- the ``.mmz`` compressed file and ``compress_mesh`` / ``decompress_mesh``.
-* :mod:`plugins.compress.train` -- training in torch and ONNX export (the ``train`` extra; imported lazily).
+* :mod:`meshmark.plugins.compress.decimate` -- quadric edge collapse to the paper's max face ratio, with topology checks.
+* :mod:`meshmark.plugins.compress.mlff` -- the shipped ONNX encoder/decoder (onnxruntime only, no torch).
+* :mod:`meshmark.plugins.compress.mmz` -- the ``.mmz`` compressed file and ``compress_mesh`` / ``decompress_mesh``.
+* :mod:`meshmark.plugins.compress.train` -- training in torch and ONNX export (the ``train`` extra; imported lazily).
 
-Pipeline stages live in :mod:`plugins.compress.stages`.
+Pipeline stages live in :mod:`meshmark.plugins.compress.stages`.
 """
 
-from plugins.compress.decimate import DecimationError, decimate_mesh, topology_report
-from plugins.compress.mlff import DEFAULT_MODEL, MLFFModel, ModelError, load_model
-from plugins.compress.mmz import (
+from meshmark.plugins.compress.decimate import DecimationError, decimate_mesh, topology_report
+from meshmark.plugins.compress.mlff import DEFAULT_MODEL, MLFFModel, ModelError, load_model
+from meshmark.plugins.compress.mmz import (
     CompressedFileError,
     compress_file,
     compress_mesh,
@@ -41,6 +41,6 @@ __all__ = [
 
 def train_compressor(out_dir, **kwargs) -> dict:
     """Train and export the MLFF network (needs torch); see :func:`plugins.compress.train.train_compressor`."""
-    from plugins.compress.train import train_compressor as _train
+    from meshmark.plugins.compress.train import train_compressor as _train
 
     return _train(out_dir, **kwargs)

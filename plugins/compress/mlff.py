@@ -4,7 +4,7 @@ Network (paper section 2.2): 4 inputs (normalized x, y, z and the max face ratio
 ``k`` (3 or 4) logistic-sigmoid neurons, 3 linear outputs. The *encoder* maps the inputs to the ``k``
 hidden activations (the codes that the ``.mmz`` file stores, quantized); the *decoder* maps codes back to
 normalized coordinates. Both are ONNX files (``float32``), described by a JSON *model card* that names the
-two files, their SHA-256, the hidden size and the training facts (see :mod:`plugins.compress.train`).
+two files, their SHA-256, the hidden size and the training facts (see :mod:`meshmark.plugins.compress.train`).
 
 Normalization (paper section 2.1): each axis is mapped to ``[-1, 1]`` by its bounding-box centre and half
 extent (kept in the compressed file's header; an axis of zero extent uses half extent 1).

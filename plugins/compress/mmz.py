@@ -2,7 +2,7 @@
 
 Compression (:func:`compress_mesh`)
 -----------------------------------
-1. Decimate to the max face ratio (:mod:`plugins.compress.decimate`; ``face_ratio=1`` keeps every face,
+1. Decimate to the max face ratio (:mod:`meshmark.plugins.compress.decimate`; ``face_ratio=1`` keeps every face,
    dropping only unreferenced vertices).
 2. Normalize each axis to [-1, 1] (centre and half extent go to the header).
 3. Reorder vertices by reverse Cuthill-McKee on the vertex graph (locality for the delta codes below).
@@ -13,7 +13,7 @@ Compression (:func:`compress_mesh`)
    prediction; the difference to the true normalized position is rounded to a step of
    ``2 / 2**residual_bits`` (so ``residual_bits`` is the final precision per axis over [-1, 1]) and stored.
    Without it the error is the network's (RMS ~3 % of the half extent for the shipped model, see
-   :mod:`plugins.compress.train`); with it the error is bounded by half a step per axis.
+   :mod:`meshmark.plugins.compress.train`); with it the error is bounded by half a step per axis.
 
 Honest accounting: a 4 -> 3 bottleneck over normalized coordinates is a smooth, lossy change of variables;
 by itself it saves 1 of 4 inputs. The compression ratio comes from the decimation (~1/face_ratio), the code
@@ -73,16 +73,15 @@ import zlib
 from pathlib import Path
 
 import numpy as np
-
-from plugins.compress.decimate import decimate_mesh, unique_edges
-from plugins.compress.mlff import (
+from meshmark.plugins.compress.decimate import decimate_mesh, unique_edges
+from meshmark.plugins.compress.mlff import (
     MLFFModel,
     denormalize_vertices,
     features,
     load_model,
     normalize_vertices,
 )
-from plugins.mesh import as_mesh_arrays
+from meshmark.plugins.mesh import as_mesh_arrays
 
 __all__ = [
     "CompressedFileError",
@@ -554,7 +553,7 @@ def decompress_mesh(data: bytes, *, model: MLFFModel | str | Path | None = None)
 
 # ------------------------------------------------------------------------------------------- files
 def _local_read(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Minimal OBJ / OFF reader (fallback while ``plugins.io`` is absent)."""
+    """Minimal OBJ / OFF reader (fallback while ``meshmark.plugins.io`` is absent)."""
     text = path.read_text(encoding="utf-8", errors="replace")
     ext = path.suffix.lower()
     if ext == ".obj":
@@ -593,7 +592,7 @@ def read_mesh_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """Read a mesh with :func:`plugins.io.read_mesh` when present, else a local OBJ/OFF reader."""
     path = Path(path)
     try:
-        from plugins.io import read_mesh
+        from meshmark.plugins.io import read_mesh
     except ImportError:
         return as_mesh_arrays(*_local_read(path))
     V, F, _ = read_mesh(path)
@@ -604,7 +603,7 @@ def write_mesh_file(path: str | Path, V: np.ndarray, F: np.ndarray, *, force: bo
     """Write a mesh with :func:`plugins.io.write_mesh` when present, else a local OBJ writer."""
     path = Path(path)
     try:
-        from plugins.io import write_mesh
+        from meshmark.plugins.io import write_mesh
     except ImportError:
         if path.suffix.lower() != ".obj":
             raise ValueError(f"the local writer writes .obj only, got {path.suffix!r}") from None

@@ -1,15 +1,16 @@
-"""Compression stages (paper section 2): thin wrappers over :mod:`plugins.compress`."""
+"""Compression stages (paper section 2): thin wrappers over :mod:`meshmark.plugins.compress`."""
 
 from __future__ import annotations
 
 import os
+import sys
 import time
 from pathlib import Path
 
-from flow import Emit, StageContext, stage
-from plugins.compress.decimate import decimate_mesh
-from plugins.compress.mmz import compress_mesh, decompress_mesh
-from plugins.mesh import Mesh
+from meshmark.flow import Emit, StageContext, hookimpl, stage
+from meshmark.plugins.compress.decimate import decimate_mesh
+from meshmark.plugins.compress.mmz import compress_mesh, decompress_mesh
+from meshmark.plugins.mesh import Mesh
 
 
 @stage("compress.decimate", "fast-simplification")
@@ -98,3 +99,9 @@ def decode(*, path: str, model: str | None = None, context: StageContext):
                                                               ("n_vertices", "n_faces", "face_ratio", "model",
                                                                "code_bits", "residual_bits", "bytes")}}),
                key=name)
+
+
+@hookimpl
+def meshmark_register_stages(registry) -> None:
+    """Register this family's stages: the hook every meshmark plugin implements."""
+    registry.add_module(sys.modules[__name__])

@@ -1,7 +1,7 @@
 """Training of the MLFF compressor network in torch, and its export to ONNX (the ``train`` extra).
 
 torch is imported lazily inside the functions that need it: importing this module costs nothing and the
-run-time path (:mod:`plugins.compress.mlff`, :mod:`plugins.compress.mmz`) never imports it.
+run-time path (:mod:`meshmark.plugins.compress.mlff`, :mod:`meshmark.plugins.compress.mmz`) never imports it.
 
 What the network is trained on
 ------------------------------
@@ -29,7 +29,7 @@ training, ``torch.manual_seed(seed)``, deterministic algorithms, one thread: the
 bytes. Measured (see the shipped card's ``training``): the 4 -> 3 -> 3 network reaches a normalized MSE of
 about 1.2e-3 in 1000 epochs (RMS error ~3.5 % of the half extent, ~1.7 % of the bounding-box diagonal on
 the Stanford bunny) in ~15 s on this 2-core CPU -- a bottleneck autoencoder of coordinates is a smooth,
-lossy change of variables, not a compressor by itself (see :mod:`plugins.compress.mmz`).
+lossy change of variables, not a compressor by itself (see :mod:`meshmark.plugins.compress.mmz`).
 """
 
 from __future__ import annotations
@@ -121,7 +121,7 @@ def synthetic_shapes(seed: int = 0, n_shapes: int = 24, subdivisions: int = 4) -
 
 
 def _read_any(path) -> tuple[np.ndarray, np.ndarray]:
-    from plugins.compress.mmz import read_mesh_file
+    from meshmark.plugins.compress.mmz import read_mesh_file
 
     V, F = read_mesh_file(path)
     return V, F
@@ -144,8 +144,8 @@ def corpus_samples(shapes, ratios=TRAIN_RATIOS) -> tuple[np.ndarray, np.ndarray,
     facts : list of dict
         One per (shape, ratio): name, ratio, vertices.
     """
-    from plugins.compress.decimate import decimate_mesh
-    from plugins.compress.mlff import normalize_vertices
+    from meshmark.plugins.compress.decimate import decimate_mesh
+    from meshmark.plugins.compress.mlff import normalize_vertices
 
     xs, facts = [], []
     for name, V, F in shapes:
@@ -227,8 +227,7 @@ def _train(torch, net, x_tr, y_tr, x_va, y_va, *, epochs, lr0, inc, dec, max_per
 def export_onnx(net, out_dir: Path, name: str, opset: int = 18) -> dict:
     """Export the encoder (Linear + Sigmoid) and decoder (Linear) of a trained net as float32 ONNX files."""
     import torch
-
-    from plugins.compress.mlff import DECODER_INPUT, DECODER_OUTPUT, ENCODER_INPUT, ENCODER_OUTPUT
+    from meshmark.plugins.compress.mlff import DECODER_INPUT, DECODER_OUTPUT, ENCODER_INPUT, ENCODER_OUTPUT
 
     hidden = net[0].out_features
     enc = torch.nn.Sequential(torch.nn.Linear(4, hidden), torch.nn.Sigmoid()).float()
@@ -344,7 +343,7 @@ def train_compressor(
         raise ImportError("training needs torch: pip install 'meshmark[train]' (torch==2.13.0, onnxscript, onnx)") from exc
     import hashlib
 
-    from plugins.compress.mlff import CARD_FORMAT
+    from meshmark.plugins.compress.mlff import CARD_FORMAT
 
     t0 = time.perf_counter()
     out_dir = Path(out_dir)

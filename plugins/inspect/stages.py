@@ -2,16 +2,17 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from typing import Literal
 
-from flow import StageContext, stage
-from plugins.mesh import Mesh
-from plugins.parameterize import stages as P
-from plugins.prepare import stages as prep
-from plugins.prepare.topology import topology_report
-from plugins.sample.sampling import choose_level
-from plugins.sample.stages import MIN_LEVEL
+from meshmark.flow import StageContext, hookimpl, stage
+from meshmark.plugins.mesh import Mesh
+from meshmark.plugins.parameterize import stages as P
+from meshmark.plugins.prepare import stages as prep
+from meshmark.plugins.prepare.topology import topology_report
+from meshmark.plugins.sample.sampling import choose_level
+from meshmark.plugins.sample.stages import MIN_LEVEL
 
 MIN_PAYLOAD_BITS = 16
 
@@ -89,11 +90,11 @@ def inspect(
 
 def _capacity(sphere, target_rms: float) -> dict:
     """Payload bits the default embedder carries on this mesh (with and without error correction)."""
-    from plugins.sample.sampling import sample_surface
-    from plugins.watermark.channel import Channel
-    from plugins.watermark.embed import EmbedSettings, capacity
-    from plugins.watermark.spread import plan_carriers
-    from plugins.wavelet import spherical_wavelet
+    from meshmark.plugins.sample.sampling import sample_surface
+    from meshmark.plugins.watermark.channel import Channel
+    from meshmark.plugins.watermark.embed import EmbedSettings, capacity
+    from meshmark.plugins.watermark.spread import plan_carriers
+    from meshmark.plugins.wavelet import spherical_wavelet
 
     level = max(choose_level(sphere.mesh.V.shape[0]), MIN_LEVEL)
     sampling = sample_surface(sphere.mesh.V, sphere.mesh.F, sphere.S, level=level, name=sphere.mesh.name)
@@ -102,3 +103,9 @@ def _capacity(sphere, target_rms: float) -> dict:
     cap = capacity(plan_carriers(transform, Channel.from_sampling(sampling), min_gain=settings.min_gain), settings)
     return {"payload_bits": cap["payload_bits_coded"], "payload_bits_without_ecc": cap["payload_bits_uncoded"],
             "carriers": cap["carriers"], "target_rms": target_rms}
+
+
+@hookimpl
+def meshmark_register_stages(registry) -> None:
+    """Register this family's stages: the hook every meshmark plugin implements."""
+    registry.add_module(sys.modules[__name__])

@@ -5,12 +5,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from plugins.io.common import MeshFormatError, atomic_write, finish_mesh
-from plugins.io.obj import read_obj, write_obj
-from plugins.io.off import read_off, write_off
-from plugins.io.ply import read_ply, write_ply
-from plugins.io.stl import read_stl, write_stl
-from plugins.mesh import as_mesh_arrays
+from meshmark.plugins.io.common import MeshFormatError, atomic_write, finish_mesh
+from meshmark.plugins.io.obj import read_obj, write_obj
+from meshmark.plugins.io.off import read_off, write_off
+from meshmark.plugins.io.ply import read_ply, write_ply
+from meshmark.plugins.io.stl import read_stl, write_stl
+from meshmark.plugins.mesh import as_mesh_arrays
 
 __all__ = ["read_mesh", "write_mesh", "SUPPORTED_EXTENSIONS", "format_of"]
 
@@ -41,7 +41,7 @@ def read_mesh(path: str | os.PathLike):
     """Read a triangle mesh from an OBJ, PLY, OFF or STL file, chosen by extension (any case).
 
     Vertex order and connectivity are kept exactly (polygons are fan-triangulated in place, STL corners
-    are merged when bit-identical, see :mod:`plugins.io.stl`).
+    are merged when bit-identical, see :mod:`meshmark.plugins.io.stl`).
 
     Parameters
     ----------

@@ -16,8 +16,7 @@ from __future__ import annotations
 import re
 
 import numpy as np
-
-from plugins.io.common import (
+from meshmark.plugins.io.common import (
     MeshFormatError,
     fan_triangulate,
     fromstring_numbers,

@@ -20,8 +20,7 @@ import re
 import struct
 
 import numpy as np
-
-from plugins.io.common import MeshFormatError, fan_triangulate, fromstring_numbers, parse_numbers
+from meshmark.plugins.io.common import MeshFormatError, fan_triangulate, fromstring_numbers, parse_numbers
 
 __all__ = ["read_ply", "write_ply", "PLY_TYPES"]
 

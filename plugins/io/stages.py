@@ -1,16 +1,17 @@
-"""Pipeline stages of the mesh I/O family: thin wrappers over :mod:`plugins.io`."""
+"""Pipeline stages of the mesh I/O family: thin wrappers over :mod:`meshmark.plugins.io`."""
 
 from __future__ import annotations
 
 import glob
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-from flow import Emit, StageContext, stage
-from plugins.io.common import atomic_write
-from plugins.io.dispatch import SUPPORTED_EXTENSIONS, read_mesh, write_mesh
-from plugins.io.synthetic import synthetic_shape
-from plugins.mesh import Mesh
+from meshmark.flow import Emit, StageContext, hookimpl, stage
+from meshmark.plugins.io.common import atomic_write
+from meshmark.plugins.io.dispatch import SUPPORTED_EXTENSIONS, read_mesh, write_mesh
+from meshmark.plugins.io.synthetic import synthetic_shape
+from meshmark.plugins.mesh import Mesh
 
 __all__ = ["read_meshes", "synthetic", "write"]
 
@@ -102,7 +103,7 @@ def read_meshes(*, paths: list[str], context: StageContext) -> Iterator[Emit]:
             key = f"{stem}-{i}"
         used.add(key)
         if f.suffix.lower() == COMPRESSED:
-            from plugins.compress.mmz import decompress_mesh
+            from meshmark.plugins.compress.mmz import decompress_mesh
 
             V, F, report = decompress_mesh(f.read_bytes())
             info = {"format": "mmz", "encoding": "meshmark-compressed", "warnings": []}
@@ -160,7 +161,7 @@ def write(mesh: Mesh, *, path: str = "{name}.ply", binary: bool = True, context:
     protect = (mesh.path,) if mesh.path else ()
     if suffix == COMPRESSED:
         # the compressed file format: no further decimation, the codes of the shipped MLFF model
-        from plugins.compress.mmz import compress_mesh
+        from meshmark.plugins.compress.mmz import compress_mesh
 
         data, _ = compress_mesh(mesh.V, mesh.F, face_ratio=1.0)
         atomic_write(target, lambda fh: fh.write(data), force=context.force, protect=protect)
@@ -168,3 +169,9 @@ def write(mesh: Mesh, *, path: str = "{name}.ply", binary: bool = True, context:
         write_mesh(target, mesh.V, mesh.F, binary=binary if suffix in (".ply", ".stl") else None,
                    force=context.force, protect=protect)
     return mesh.replace(meta={"written": str(target)})
+
+
+@hookimpl
+def meshmark_register_stages(registry) -> None:
+    """Register this family's stages: the hook every meshmark plugin implements."""
+    registry.add_module(sys.modules[__name__])

@@ -20,8 +20,7 @@ from __future__ import annotations
 import re
 
 import numpy as np
-
-from plugins.io.common import MeshFormatError, fromstring_numbers, normalize_text, parse_numbers
+from meshmark.plugins.io.common import MeshFormatError, fromstring_numbers, normalize_text, parse_numbers
 
 __all__ = ["read_stl", "write_stl", "merge_identical_corners", "is_binary_stl"]
 

@@ -1,8 +1,8 @@
 """Metrics: robustness of the mark (BER, survival rate, detection p-value), geometric distortion
 (vertex and surface Hausdorff, MRMS, the paper's geometric error) and fidelity (MSE, SNR, compression
-ratio). Plain functions on arrays; :mod:`plugins.metric.stages` wraps them as pipeline stages."""
+ratio). Plain functions on arrays; :mod:`meshmark.plugins.metric.stages` wraps them as pipeline stages."""
 
-from plugins.metric.distance import (
+from meshmark.plugins.metric.distance import (
     corresponding_vertices,
     geometric_error,
     hausdorff_distance,
@@ -13,14 +13,20 @@ from plugins.metric.distance import (
     vertex_displacement,
     vertex_hausdorff,
 )
-from plugins.metric.fidelity import (
+from meshmark.plugins.metric.fidelity import (
     compression_ratio,
     mean_squared_error,
     mse_sum,
     paper_vertex_snr,
     vertex_snr,
 )
-from plugins.metric.robustness import as_bits, bit_error_rate, bit_errors, detection_p_value, survival_rate
+from meshmark.plugins.metric.robustness import (
+    as_bits,
+    bit_error_rate,
+    bit_errors,
+    detection_p_value,
+    survival_rate,
+)
 
 __all__ = [
     "as_bits",

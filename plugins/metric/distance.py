@@ -11,9 +11,8 @@ from __future__ import annotations
 
 import igl
 import numpy as np
+from meshmark.plugins.mesh import as_mesh_arrays, bounding_box_diagonal
 from scipy.spatial import cKDTree
-
-from plugins.mesh import as_mesh_arrays, bounding_box_diagonal
 
 __all__ = [
     "corresponding_vertices",

@@ -16,8 +16,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from plugins.metric.distance import corresponding_vertices
+from meshmark.plugins.metric.distance import corresponding_vertices
 
 __all__ = ["mse_sum", "mean_squared_error", "paper_vertex_snr", "vertex_snr", "compression_ratio"]
 

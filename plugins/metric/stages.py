@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import sys
 import time
 
-from flow import StageContext, stage
-from plugins.mesh import Mesh
-from plugins.metric.distance import surface_distance_summary, vertex_hausdorff
-from plugins.metric.fidelity import compression_ratio, mse_sum, paper_vertex_snr, vertex_snr
-from plugins.metric.robustness import as_bits, bit_errors, detection_p_value
+from meshmark.flow import StageContext, hookimpl, stage
+from meshmark.plugins.mesh import Mesh
+from meshmark.plugins.metric.distance import surface_distance_summary, vertex_hausdorff
+from meshmark.plugins.metric.fidelity import compression_ratio, mse_sum, paper_vertex_snr, vertex_snr
+from meshmark.plugins.metric.robustness import as_bits, bit_errors, detection_p_value
 
 
 def as_mesh(obj, name: str) -> Mesh:
@@ -171,3 +172,9 @@ def ber(extraction, *, alpha: float = 1e-3) -> dict:
         "p_value": p,
         "detected": bool(p < alpha),
     }
+
+
+@hookimpl
+def meshmark_register_stages(registry) -> None:
+    """Register this family's stages: the hook every meshmark plugin implements."""
+    registry.add_module(sys.modules[__name__])

@@ -18,8 +18,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-
-from plugins.mesh import Mesh
+from meshmark.plugins.mesh import Mesh
 
 from .area import equalize_area, reweighted_tutte
 from .conformal import conformal_sphere

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from typing import Literal
 
 import numpy as np
-
-from flow import StageContext, stage
-from plugins.mesh import Mesh
-from plugins.prepare.topology import recall_report
+from meshmark.flow import StageContext, hookimpl, stage
+from meshmark.plugins.mesh import Mesh
+from meshmark.plugins.prepare.topology import recall_report
 
 from . import SphericalMesh
 from .conformal import conformal_sphere, surface_face_areas
@@ -110,3 +110,9 @@ def sphere_radial(
         f"{100 * d['coverage']:.1f} % of the surface at >= 1/16 of the mean sample density"
     )
     return out
+
+
+@hookimpl
+def meshmark_register_stages(registry) -> None:
+    """Register this family's stages: the hook every meshmark plugin implements."""
+    registry.add_module(sys.modules[__name__])

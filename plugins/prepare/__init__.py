@@ -13,9 +13,8 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-
-from plugins.mesh import Mesh
-from plugins.prepare.repair import (
+from meshmark.plugins.mesh import Mesh
+from meshmark.plugins.prepare.repair import (
     Preparation,
     boundary_loops,
     drop_degenerate_faces,
@@ -30,7 +29,7 @@ from plugins.prepare.repair import (
     signed_volume,
     split_pinched_vertices,
 )
-from plugins.prepare.topology import MeshTopologyError, check_sphere_topology, topology_report
+from meshmark.plugins.prepare.topology import MeshTopologyError, check_sphere_topology, topology_report
 
 __all__ = [
     "Prepared",

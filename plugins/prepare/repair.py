@@ -14,9 +14,8 @@ import copy
 import dataclasses
 
 import numpy as np
-
-from plugins.mesh import as_mesh_arrays, bounding_box_diagonal
-from plugins.prepare.topology import (
+from meshmark.plugins.mesh import as_mesh_arrays, bounding_box_diagonal
+from meshmark.plugins.prepare.topology import (
     N_EXAMPLES,
     MeshTopologyError,
     degenerate_face_mask,

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-from flow import StageContext, stage
-from plugins.mesh import Mesh
-from plugins.prepare import Prepared, prepare_mesh
+import sys
+
+from meshmark.flow import StageContext, hookimpl, stage
+from meshmark.plugins.mesh import Mesh
+from meshmark.plugins.prepare import Prepared, prepare_mesh
 
 
 @stage("mesh.prepare", "default")
@@ -49,3 +51,9 @@ def prepare(
         report_after=result.report_after,
         repairs=result.repairs,
     )
+
+
+@hookimpl
+def meshmark_register_stages(registry) -> None:
+    """Register this family's stages: the hook every meshmark plugin implements."""
+    registry.add_module(sys.modules[__name__])

@@ -2,7 +2,7 @@
 
 Everything here works on ``(V, F)`` arrays with numpy and ``scipy.sparse.csgraph``; nothing loops
 over vertices or faces in Python. The building blocks (:func:`edge_table`, :func:`face_components`,
-:func:`vertex_fans`, :func:`boundary_edge_components`) are shared with :mod:`plugins.prepare.repair`.
+:func:`vertex_fans`, :func:`boundary_edge_components`) are shared with :mod:`meshmark.plugins.prepare.repair`.
 
 Definitions used throughout
 ---------------------------
@@ -27,10 +27,9 @@ import hashlib
 
 import numpy as np
 import scipy.sparse as sp
+from meshmark.plugins.mesh import as_mesh_arrays, bounding_box_diagonal
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
-
-from plugins.mesh import as_mesh_arrays, bounding_box_diagonal
 
 __all__ = [
     "MeshTopologyError",

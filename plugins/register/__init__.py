@@ -4,7 +4,7 @@ Plain functions on arrays (no engine imports): :func:`align` returns an :class:`
 :func:`apply_transform` applies its matrix.
 """
 
-from plugins.register.icp import (
+from meshmark.plugins.register.icp import (
     CONVERGED_RESIDUAL,
     CONVERGED_REVERSE_RESIDUAL,
     Alignment,

@@ -43,9 +43,8 @@ import itertools
 import time
 
 import numpy as np
+from meshmark.plugins.mesh import as_mesh_arrays
 from scipy.spatial import cKDTree
-
-from plugins.mesh import as_mesh_arrays
 
 __all__ = [
     "Alignment",

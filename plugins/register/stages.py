@@ -1,10 +1,12 @@
-"""Stages of the ``register`` family (thin wrappers over :mod:`plugins.register.icp`)."""
+"""Stages of the ``register`` family (thin wrappers over :mod:`meshmark.plugins.register.icp`)."""
 
 from __future__ import annotations
 
-from flow import StageContext, stage
-from plugins.mesh import Mesh
-from plugins.register.icp import align, apply_transform
+import sys
+
+from meshmark.flow import StageContext, hookimpl, stage
+from meshmark.plugins.mesh import Mesh
+from meshmark.plugins.register.icp import align, apply_transform
 
 
 @stage("register.align", "icp")
@@ -52,3 +54,9 @@ def align_stage(
     return suspect.replace(
         V=apply_transform(suspect.V, result.matrix), F=suspect.F.copy(), meta={"registration": info}
     )
+
+
+@hookimpl
+def meshmark_register_stages(registry) -> None:
+    """Register this family's stages: the hook every meshmark plugin implements."""
+    registry.add_module(sys.modules[__name__])

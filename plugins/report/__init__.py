@@ -1,10 +1,20 @@
 """Reports: result rows (:mod:`.rows`), tables (:mod:`.tables`), PNG figures (:mod:`.figures`) and the
-``report.md`` document (:mod:`.document`). Plain functions; :mod:`plugins.report.stages` holds the sinks."""
+``report.md`` document (:mod:`.document`). Plain functions; :mod:`meshmark.plugins.report.stages` holds the sinks."""
 
-from plugins.report.document import timing_summary, write_report
-from plugins.report.figures import ber_bar_figure, ber_strength_figure, displacement_figure, strength_families
-from plugins.report.paper import PAPER_ATTACKS, attack_legend, paper_reference_tables, published_comparison
-from plugins.report.rows import (
+from meshmark.plugins.report.document import timing_summary, write_report
+from meshmark.plugins.report.figures import (
+    ber_bar_figure,
+    ber_strength_figure,
+    displacement_figure,
+    strength_families,
+)
+from meshmark.plugins.report.paper import (
+    PAPER_ATTACKS,
+    attack_legend,
+    paper_reference_tables,
+    published_comparison,
+)
+from meshmark.plugins.report.rows import (
     DOMAINS,
     ROW_KEYS,
     is_number,
@@ -15,7 +25,7 @@ from plugins.report.rows import (
     row_columns,
     validate_row,
 )
-from plugins.report.tables import (
+from meshmark.plugins.report.tables import (
     Table,
     attack_label,
     ber_tables,

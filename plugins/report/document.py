@@ -6,9 +6,9 @@ import os
 from collections.abc import Iterable
 from pathlib import Path
 
-from plugins.report.paper import attack_legend, paper_reference_tables, published_comparison
-from plugins.report.rows import is_number
-from plugins.report.tables import Table, format_value, paper_tables
+from meshmark.plugins.report.paper import attack_legend, paper_reference_tables, published_comparison
+from meshmark.plugins.report.rows import is_number
+from meshmark.plugins.report.tables import Table, format_value, paper_tables
 
 __all__ = ["write_report", "timing_summary"]
 

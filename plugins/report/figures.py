@@ -7,9 +7,8 @@ import math
 from pathlib import Path
 
 import numpy as np
-
-from plugins.report.rows import is_number
-from plugins.report.tables import attack_label, format_value, pivot_table
+from meshmark.plugins.report.rows import is_number
+from meshmark.plugins.report.tables import attack_label, format_value, pivot_table
 
 __all__ = ["ber_bar_figure", "ber_strength_figure", "displacement_figure", "strength_families", "view_rotation"]
 
@@ -236,8 +235,7 @@ def displacement_figure(
     from matplotlib.cm import ScalarMappable
     from matplotlib.collections import PolyCollection
     from matplotlib.colors import Normalize
-
-    from plugins.mesh import as_mesh_arrays
+    from meshmark.plugins.mesh import as_mesh_arrays
 
     V, F = as_mesh_arrays(V, F)
     d = np.asarray(displacement_magnitude, dtype=np.float64).ravel()

@@ -6,7 +6,7 @@ They let a report print the published values beside the measured ones. Attack id
 
 from __future__ import annotations
 
-from plugins.report.tables import Table
+from meshmark.plugins.report.tables import Table
 
 __all__ = [
     "PAPER_ATTACKS",
@@ -97,7 +97,7 @@ def published_comparison(rows, domain: str | None = "compressed") -> Table | Non
     rows with no ``domain`` count as the compressed domain. ``None`` when nothing matches.
     """
     published = PAPER_BER_COMPRESSED if domain in ("compressed", None) else PAPER_BER_NORMAL
-    from plugins.report.tables import pivot_table
+    from meshmark.plugins.report.tables import pivot_table
 
     def in_domain(r):
         d = r.get("domain")

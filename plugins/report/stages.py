@@ -5,17 +5,17 @@ from __future__ import annotations
 
 import json
 import re
+import sys
 import time
 
 import numpy as np
-
-from flow import StageContext, stage
-from plugins.mesh import Mesh
-from plugins.report.document import timing_summary, write_report
-from plugins.report.figures import ber_bar_figure, ber_strength_figure, displacement_figure
-from plugins.report.paper import published_comparison
-from plugins.report.rows import normalize_row, validate_row
-from plugins.report.tables import paper_tables, write_csv, write_jsonl
+from meshmark.flow import StageContext, hookimpl, stage
+from meshmark.plugins.mesh import Mesh
+from meshmark.plugins.report.document import timing_summary, write_report
+from meshmark.plugins.report.figures import ber_bar_figure, ber_strength_figure, displacement_figure
+from meshmark.plugins.report.paper import published_comparison
+from meshmark.plugins.report.rows import normalize_row, validate_row
+from meshmark.plugins.report.tables import paper_tables, write_csv, write_jsonl
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
@@ -212,8 +212,7 @@ def displacement(marked: Mesh, reference: Mesh, *, context: StageContext) -> dic
     the marked surface. The ``report.tables`` sink embeds the figure in ``report.md``.
     """
     import igl
-
-    from plugins.metric.stages import as_mesh
+    from meshmark.plugins.metric.stages import as_mesh
 
     marked, reference = as_mesh(marked, "marked"), as_mesh(reference, "reference")
     if marked.n_vertices == reference.n_vertices:
@@ -255,3 +254,9 @@ def merge_rows(
     if domain:
         row["domain"] = domain
     return normalize_row(row)
+
+
+@hookimpl
+def meshmark_register_stages(registry) -> None:
+    """Register this family's stages: the hook every meshmark plugin implements."""
+    registry.add_module(sys.modules[__name__])

@@ -11,7 +11,7 @@ import math
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-from plugins.report.rows import DOMAINS, is_number, row_columns, validate_row
+from meshmark.plugins.report.rows import DOMAINS, is_number, row_columns, validate_row
 
 __all__ = [
     "Table",

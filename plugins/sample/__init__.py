@@ -1,7 +1,7 @@
 """Regular sampling of a spherically parameterized mesh on a subdivided sphere, and the way back."""
 
-from plugins.sample.locate import locate_on_sphere, radial_barycentrics
-from plugins.sample.sampling import (
+from meshmark.plugins.sample.locate import locate_on_sphere, radial_barycentrics
+from meshmark.plugins.sample.sampling import (
     DEFAULT_MAX_LEVEL,
     SampledSignal,
     SphericalSampling,

@@ -1,7 +1,7 @@
 """Regular sampling of a spherically parameterized mesh on a subdivided sphere, and back.
 
 Forward (paper section 4.1.1): the vertices ``Q`` of a subdivided sphere (see
-:mod:`plugins.sphere.hierarchy`) are located in the spherical mesh ``(S, F)`` of the
+:mod:`meshmark.plugins.sphere.hierarchy`) are located in the spherical mesh ``(S, F)`` of the
 parameterization; each sample takes the surface point ``P`` and normal interpolated with the
 barycentrics of its containing triangle.
 
@@ -23,10 +23,9 @@ import dataclasses
 import time
 
 import numpy as np
-
-from plugins.mesh import as_mesh_arrays, bounding_box_diagonal
-from plugins.sample.locate import _unit_rows, locate_on_sphere
-from plugins.sphere.hierarchy import (
+from meshmark.plugins.mesh import as_mesh_arrays, bounding_box_diagonal
+from meshmark.plugins.sample.locate import _unit_rows, locate_on_sphere
+from meshmark.plugins.sphere.hierarchy import (
     BASES,
     MAX_LEVEL,
     SphereHierarchy,

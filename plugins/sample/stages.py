@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import sys
 from typing import Literal
 
-from flow import stage
-from plugins.mesh import Mesh
-from plugins.sample.sampling import (
+from meshmark.flow import hookimpl, stage
+from meshmark.plugins.mesh import Mesh
+from meshmark.plugins.sample.sampling import (
     SampledSignal,
     SphericalSampling,
     choose_level,
@@ -43,3 +44,9 @@ def resample(signal: SampledSignal) -> Mesh:
     V = resample_mesh(sampling.V, sampling, signal.values)
     meta = {"resampled": {"base": sampling.base, "level": sampling.level, **dict(signal.meta)}}
     return Mesh(V, sampling.F.copy(), name=sampling.name, meta=meta)
+
+
+@hookimpl
+def meshmark_register_stages(registry) -> None:
+    """Register this family's stages: the hook every meshmark plugin implements."""
+    registry.add_module(sys.modules[__name__])

@@ -1,6 +1,6 @@
 """The subdivided-sphere hierarchy shared by the regular sampling and the spherical wavelets."""
 
-from plugins.sphere.hierarchy import (
+from meshmark.plugins.sphere.hierarchy import (
     BASES,
     MAX_LEVEL,
     STENCIL_COLUMNS,

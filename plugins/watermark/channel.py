@@ -22,8 +22,7 @@ import dataclasses
 import igl
 import numpy as np
 import scipy.sparse as sp
-
-from plugins.sample.sampling import SphericalSampling
+from meshmark.plugins.sample.sampling import SphericalSampling
 
 __all__ = ["Channel", "measure_normal_displacement", "vertex_areas", "smoothed_hosts", "HOST_SMOOTHING_STEPS"]
 

@@ -1,10 +1,10 @@
 """Embedding: payload -> channel bits -> keyed chips -> normal field -> marked vertices + record.
 
-Plain functions on arrays; :mod:`plugins.watermark.stages` wraps them. Two embedders share the
+Plain functions on arrays; :mod:`meshmark.plugins.watermark.stages` wraps them. Two embedders share the
 record and the extraction path:
 
 ``spread`` (default)
-    :mod:`plugins.watermark.spread`: CRC + convolutional code, keyed interleaving and spreading
+    :mod:`meshmark.plugins.watermark.spread`: CRC + convolutional code, keyed interleaving and spreading
     over the carriers chosen by measured round-trip gain, modulation along the surface normal,
     strength set by a target RMS distortion relative to the bounding-box diagonal.
 ``paper``
@@ -22,13 +22,13 @@ import hashlib
 import time
 
 import numpy as np
+from meshmark.plugins.mesh import Mesh, bounding_box_diagonal
+from meshmark.plugins.sample.sampling import SphericalSampling
+from meshmark.plugins.watermark import ecc, keys, spread
+from meshmark.plugins.watermark.channel import Channel
+from meshmark.plugins.watermark.payload import Payload
 
-import flow
-from plugins.mesh import Mesh, bounding_box_diagonal
-from plugins.sample.sampling import SphericalSampling
-from plugins.watermark import ecc, keys, spread
-from plugins.watermark.channel import Channel
-from plugins.watermark.payload import Payload
+from meshmark import flow
 
 __all__ = ["WatermarkRecord", "Marked", "EmbedSettings", "embed_spread", "embed_paper", "capacity",
            "transform_description", "transform_from_description", "RECORD_KIND"]
@@ -100,8 +100,8 @@ def transform_description(transform) -> dict:
 
 
 def transform_from_description(desc: dict, base: str, level: int):
-    from plugins.sphere.hierarchy import subdivided_sphere
-    from plugins.wavelet import SphericalHarmonics, spherical_wavelet
+    from meshmark.plugins.sphere.hierarchy import subdivided_sphere
+    from meshmark.plugins.wavelet import SphericalHarmonics, spherical_wavelet
 
     H = subdivided_sphere(base, level)
     if desc.get("kind") == "spherical-harmonics":

@@ -12,13 +12,12 @@ import math
 import time
 
 import numpy as np
-
-from plugins.watermark import ecc, keys, spread
-from plugins.watermark.channel import measure_normal_displacement, smoothed_hosts
-from plugins.watermark.detect import DEFAULT_THRESHOLD, correlation_statistic
-from plugins.watermark.embed import WatermarkRecord, transform_from_description
-from plugins.watermark.payload import Payload
-from plugins.watermark.record import WrongKeyError
+from meshmark.plugins.watermark import ecc, keys, spread
+from meshmark.plugins.watermark.channel import measure_normal_displacement, smoothed_hosts
+from meshmark.plugins.watermark.detect import DEFAULT_THRESHOLD, correlation_statistic
+from meshmark.plugins.watermark.embed import WatermarkRecord, transform_from_description
+from meshmark.plugins.watermark.payload import Payload
+from meshmark.plugins.watermark.record import WrongKeyError
 
 __all__ = ["Extraction", "Reading", "extract_marks", "read_suspect", "decode_reading", "check_key", "RegistrationRefused"]
 

@@ -9,7 +9,7 @@ one chip ``c_k = a_k s_k b_{j(k)}``:
   channel bits (so a cropped region takes a few chips of many bits, never whole bits),
 * ``b_j = ±1`` the channel bits (the payload after CRC and convolutional coding), plus a keyed
   *pilot* share of the carriers with ``b = +1`` whose correlation gives the detection
-  statistic (its null distribution is known: see :mod:`plugins.watermark.detect`),
+  statistic (its null distribution is known: see :mod:`meshmark.plugins.watermark.detect`),
 * ``a_k`` per-band amplitudes giving every carrier the same vertex-domain energy; one global
   factor then sets the area-weighted RMS displacement to the target distortion.
 
@@ -22,9 +22,8 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-
-from plugins.watermark import keys
-from plugins.watermark.channel import Channel
+from meshmark.plugins.watermark import keys
+from meshmark.plugins.watermark.channel import Channel
 
 __all__ = ["CarrierPlan", "ChipLayout", "band_gains", "plan_carriers", "chip_layout", "synthesize_field",
            "soft_bits", "refine_field"]

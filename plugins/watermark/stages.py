@@ -4,18 +4,18 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from typing import Literal
 
 import numpy as np
-
-from flow import StageContext, stage
-from plugins.mesh import Mesh, bounding_box_diagonal
-from plugins.prepare import Prepared, lift_to_input
-from plugins.watermark import embed as E
-from plugins.watermark import record as R
-from plugins.watermark.detect import DEFAULT_THRESHOLD
-from plugins.watermark.extract import Extraction, extract_marks
-from plugins.watermark.payload import Payload, builtin_logo
+from meshmark.flow import StageContext, hookimpl, stage
+from meshmark.plugins.mesh import Mesh, bounding_box_diagonal
+from meshmark.plugins.prepare import Prepared, lift_to_input
+from meshmark.plugins.watermark import embed as E
+from meshmark.plugins.watermark import record as R
+from meshmark.plugins.watermark.detect import DEFAULT_THRESHOLD
+from meshmark.plugins.watermark.extract import Extraction, extract_marks
+from meshmark.plugins.watermark.payload import Payload, builtin_logo
 
 EccKind = Literal["auto", "none", "conv", "conv+rep"]
 LOGO_SHARE = 4
@@ -110,7 +110,7 @@ def _read_back(marked: E.Marked, disp: np.ndarray, key: str):
     """The unattacked marked surface read at the record's samples by barycentric interpolation
     (what an exact closest-point reading gives), decoded: for meshes too large for a cheap
     closest-point pass."""
-    from plugins.watermark.extract import Extraction, Reading, combined_p_value, decode_reading
+    from meshmark.plugins.watermark.extract import Extraction, Reading, combined_p_value, decode_reading
 
     rec = marked.record
     a = rec.arrays
@@ -136,7 +136,7 @@ def _verify(marked: E.Marked, key: str, disp: np.ndarray) -> dict:
     correction) more than 10 % wrong bits. A mark weaker than the default detection threshold is
     accepted with ``weak`` set (the stage warns).
     """
-    from plugins.watermark.extract import extract_marks
+    from meshmark.plugins.watermark.extract import extract_marks
 
     if marked.mesh.n_vertices > VERIFY_EXACT_MAX:
         found = _read_back(marked, disp, key)  # no million closest-point queries on large meshes
@@ -160,7 +160,7 @@ def _embed(embedder, coefficients, prepared, spec: PayloadSpec, key: str, settin
     sampling, transform = coefficients.sampling, coefficients.transform
     extra = {}
     if spec.kind == "logo":
-        from plugins.watermark.channel import Channel
+        from meshmark.plugins.watermark.channel import Channel
 
         channel = Channel.from_sampling(sampling)
         plan = E.plan_for_payload(transform, channel, settings, 256)  # the smallest logo, 16 x 16
@@ -298,3 +298,9 @@ def row(extraction: Extraction, *, domain: str = "", context: StageContext) -> d
     if domain:
         out["domain"] = domain
     return {k: v for k, v in out.items() if v is not None}
+
+
+@hookimpl
+def meshmark_register_stages(registry) -> None:
+    """Register this family's stages: the hook every meshmark plugin implements."""
+    registry.add_module(sys.modules[__name__])

@@ -1,6 +1,6 @@
 """Spherical wavelet transforms (Schröder & Sweldens 1995) and spherical harmonics on samplings.
 
-All transforms share the interface of :mod:`plugins.wavelet.interface` (``name``,
+All transforms share the interface of :mod:`meshmark.plugins.wavelet.interface` (``name``,
 ``analyze``, ``synthesize``, ``bands``, ``positions``, ``analysis_matrix``,
 ``synthesis_matrix``). :class:`Coefficients` is the item the stages pass on.
 """
@@ -11,10 +11,9 @@ import dataclasses
 from typing import Any
 
 import numpy as np
-
-from plugins.wavelet.harmonics import SphericalHarmonics, harmonic_index, real_spherical_harmonics
-from plugins.wavelet.interface import Band, Transform
-from plugins.wavelet.lifting import (
+from meshmark.plugins.wavelet.harmonics import SphericalHarmonics, harmonic_index, real_spherical_harmonics
+from meshmark.plugins.wavelet.interface import Band, Transform
+from meshmark.plugins.wavelet.lifting import (
     SCHEMES,
     ButterflyLiftingWavelet,
     ButterflyWavelet,

@@ -24,9 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg as sla
+from meshmark.plugins.wavelet.interface import Band, as_signal
 from scipy.linalg.blas import dsyrk
-
-from plugins.wavelet.interface import Band, as_signal
 
 __all__ = ["SphericalHarmonics", "real_spherical_harmonics", "harmonic_index", "default_fit_level", "MAX_STORED"]
 

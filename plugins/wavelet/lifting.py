@@ -42,9 +42,8 @@ import functools
 
 import numpy as np
 import scipy.sparse as sp
-
-from plugins.sphere.hierarchy import SphereHierarchy, subdivided_sphere
-from plugins.wavelet.interface import Band, as_signal
+from meshmark.plugins.sphere.hierarchy import SphereHierarchy, subdivided_sphere
+from meshmark.plugins.wavelet.interface import Band, as_signal
 
 __all__ = [
     "SCHEMES",

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from flow import stage
-from plugins.sample.sampling import SampledSignal, SphericalSampling
-from plugins.wavelet import Coefficients, SphericalHarmonics, spherical_wavelet
-from plugins.wavelet.harmonics import default_fit_level
+import sys
+
+from meshmark.flow import hookimpl, stage
+from meshmark.plugins.sample.sampling import SampledSignal, SphericalSampling
+from meshmark.plugins.wavelet import Coefficients, SphericalHarmonics, spherical_wavelet
+from meshmark.plugins.wavelet.harmonics import default_fit_level
 
 
 def _analyze(sampling: SphericalSampling, scheme: str, levels: int) -> Coefficients:
@@ -62,3 +64,9 @@ def sh(sampling: SphericalSampling, *, l_max: int = 32, fit_level: int | None = 
         sampling.Q, l_max, hierarchy.dual_areas(fit_level), fit_rows=hierarchy.counts[fit_level]
     )
     return Coefficients(transform, transform.analyze(sampling.P), sampling)
+
+
+@hookimpl
+def meshmark_register_stages(registry) -> None:
+    """Register this family's stages: the hook every meshmark plugin implements."""
+    registry.add_module(sys.modules[__name__])

@@ -1,6 +1,6 @@
 import pytest
+from meshmark.flow.plugins import load_plugins
 
-from flow.plugins import load_plugins
 from tests.engine import toy
 
 

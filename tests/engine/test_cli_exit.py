@@ -10,7 +10,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 SCRIPT = """
 import atexit, sys, tempfile, pathlib
-from flow import cli
+from meshmark.flow import cli
 folder = tempfile.TemporaryDirectory(prefix="meshmark-exit-")  # cleaned by its atexit finalizer
 print(folder.name, file=sys.stderr)
 atexit.register(lambda: print("atexit ran"))
@@ -42,7 +42,7 @@ def test_error_exit_code_is_kept():
 
 
 def test_closed_stdout_is_not_an_error():
-    proc = subprocess.Popen([sys.executable, "-m", "flow.cli", "stages"], cwd=ROOT, stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-m", "meshmark.flow.cli", "stages"], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     proc.stdout.close()  # like `meshmark stages | head -0`
     _, err = proc.communicate(timeout=120)

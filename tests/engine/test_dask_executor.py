@@ -19,15 +19,15 @@ import pytest
 distributed = pytest.importorskip("distributed")
 
 import dask  # noqa: E402
+from meshmark.flow import Emit, hookimpl, stage  # noqa: E402
+from meshmark.flow.config import load_pipeline  # noqa: E402
+from meshmark.flow.dask_executor import DaskExecutor, default_registry  # noqa: E402
+from meshmark.flow.errors import MeshmarkError  # noqa: E402
+from meshmark.flow.execute import executors  # noqa: E402
+from meshmark.flow.plugins import load_plugins  # noqa: E402
+from meshmark.flow.progress import NullProgress  # noqa: E402
+from meshmark.flow.runner import LocalExecutor, RunSettings  # noqa: E402
 
-from flow import Emit, hookimpl, stage  # noqa: E402
-from flow.config import load_pipeline  # noqa: E402
-from flow.dask_executor import DaskExecutor, default_registry  # noqa: E402
-from flow.errors import MeshmarkError  # noqa: E402
-from flow.execute import executors  # noqa: E402
-from flow.plugins import load_plugins  # noqa: E402
-from flow.progress import NullProgress  # noqa: E402
-from flow.runner import LocalExecutor, RunSettings  # noqa: E402
 from tests.engine import toy  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -424,7 +424,7 @@ def test_cli_dask_writes_the_same_bytes_as_local(tmp_path):
     outs = {}
     for executor in ("local", "dask"):
         out = tmp_path / executor
-        args = [sys.executable, "-m", "flow.cli", "run", str(pipe), "--executor", executor, "--out", str(out), "-q"]
+        args = [sys.executable, "-m", "meshmark.flow.cli", "run", str(pipe), "--executor", executor, "--out", str(out), "-q"]
         if executor == "dask":
             args += ["--workers", "2"]
         proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=300)

@@ -10,10 +10,9 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from flow import hookimpl, stage
-from flow.errors import PluginError
-from flow.plugins import load_plugins
+from meshmark.flow import hookimpl, stage
+from meshmark.flow.errors import PluginError
+from meshmark.flow.plugins import load_plugins
 
 ROOT = Path(__file__).resolve().parents[2]
 PKG = ROOT / "tests" / "plugins_pkg"
@@ -21,7 +20,7 @@ PKG = ROOT / "tests" / "plugins_pkg"
 
 def meshmark(*args, env=None, cwd=None):
     return subprocess.run(
-        [sys.executable, "-m", "flow.cli", *args], capture_output=True, text=True,
+        [sys.executable, "-m", "meshmark.flow.cli", *args], capture_output=True, text=True,
         env={**os.environ, **(env or {})}, cwd=cwd or ROOT, timeout=120,
     )
 
@@ -76,8 +75,8 @@ nodes:
 """)
     out = meshmark("run", str(pipe), "--out", str(tmp_path / "run"), "--quiet")
     assert out.returncode == 0, out.stderr
-    from plugins.io import read_mesh
-    from plugins.io.synthetic import synthetic_shape
+    from meshmark.plugins.io import read_mesh
+    from meshmark.plugins.io.synthetic import synthetic_shape
 
     V, F, _ = read_mesh(tmp_path / "run" / "synthetic.obj")
     V0, F0 = synthetic_shape(level=2)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import tracemalloc
 
 import pytest
+from meshmark.flow.config import load_pipeline
+from meshmark.flow.runner import LocalExecutor, RunSettings, merge_keys
 
-from flow.config import load_pipeline
-from flow.runner import LocalExecutor, RunSettings, merge_keys
 from tests.engine import toy
 
 
@@ -143,9 +143,8 @@ def test_merge_keys():
 def test_streaming_memory_is_bounded(toys, count):
     """Thousands of items flow through without the executor holding them all."""
     import numpy as np
-
-    from flow import Emit, hookimpl, stage
-    from flow.plugins import load_plugins
+    from meshmark.flow import Emit, hookimpl, stage
+    from meshmark.flow.plugins import load_plugins
 
     @stage("big.source", "default", source=True)
     def big(*, count: int = 10):
@@ -191,7 +190,7 @@ nodes:
 def test_progress_reports_items_and_nodes(toys):
     import io
 
-    from flow.progress import LineProgress
+    from meshmark.flow.progress import LineProgress
 
     graph = load_pipeline("t.yaml", toys.registry, text="""
 nodes:

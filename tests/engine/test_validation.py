@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import pytest
-
-from flow.config import load_pipeline, parse_overrides
-from flow.errors import ConfigError
+from meshmark.flow.config import load_pipeline, parse_overrides
+from meshmark.flow.errors import ConfigError
 
 
 def problems(toys, text, overrides=None):

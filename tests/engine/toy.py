@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from flow import Emit, StageContext, hookimpl, stage
+from meshmark.flow import Emit, StageContext, hookimpl, stage
 
 
 @stage("toy.numbers", "default", source=True)
@@ -90,6 +90,6 @@ plugin = ToyPlugin()
 
 def toy_registry():
     """A registry with only the toy stages (a picklable factory for executors that rebuild it on workers)."""
-    from flow.plugins import load_plugins
+    from meshmark.flow.plugins import load_plugins
 
     return load_plugins(builtins=False, entry_points=False, extra={"toy": plugin}).registry

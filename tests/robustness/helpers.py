@@ -20,7 +20,7 @@ def cli(*args: str, timeout: float = 300, env: dict | None = None, cwd: Path = R
     full_env.pop("MESHMARK_DEBUG", None)
     full_env.pop("MESHMARK_KEY", None)
     full_env.update(env or {})
-    return subprocess.run([sys.executable, "-m", "flow.cli", *map(str, args)], cwd=cwd, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "meshmark.flow.cli", *map(str, args)], cwd=cwd, capture_output=True,
                           text=True, timeout=timeout, env=full_env)
 
 
@@ -46,7 +46,7 @@ def obj_bytes(V, F) -> bytes:
 
 def sphere(level: int = 3):
     """meshmark's synthetic closed genus-0 shape (642 vertices at level 3)."""
-    from plugins.io.synthetic import synthetic_shape
+    from meshmark.plugins.io.synthetic import synthetic_shape
 
     return synthetic_shape(level=level)
 

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from meshmark.plugins.io import read_mesh, write_mesh
 
-from plugins.io import read_mesh, write_mesh
 from tests.conftest import shared_model
 from tests.robustness.helpers import (
     KEY,
@@ -362,7 +362,7 @@ def test_missing_file_directory_and_unknown_extension(tmp_path):
 
 
 def test_corrupt_compressed_input_is_refused(tmp_path):
-    from plugins.compress.mmz import compress_mesh
+    from meshmark.plugins.compress.mmz import compress_mesh
 
     data, _ = compress_mesh(*sphere(2), face_ratio=1.0)
     (tmp_path / "garbage.mmz").write_bytes(b"\x89MMZ\r\n\x1a\n" + bytes(40))
@@ -376,7 +376,7 @@ def test_corrupt_compressed_input_is_refused(tmp_path):
 
 def test_sliver_on_an_edge_midpoint_counts_as_zero_area():
     """A face on an edge's float midpoint has a rounding-size area: it is degenerate, not a third face of the edge."""
-    from plugins.prepare.topology import degenerate_face_mask
+    from meshmark.plugins.prepare.topology import degenerate_face_mask
 
     V, F = sphere(3)
     a, b = F[0, :2]

@@ -8,8 +8,8 @@ import json
 from pathlib import Path
 
 import pytest
+from meshmark.plugins.io import write_mesh
 
-from plugins.io import write_mesh
 from tests.robustness.helpers import KEY, ROOT, cli, sphere
 
 
@@ -29,7 +29,7 @@ def _cli_embed(source: Path, out_dir: Path, env=None) -> tuple[bytes, bytes]:
 
 
 def test_same_process_twice_is_byte_identical(source, tmp_path):
-    from plugins import api
+    from meshmark.plugins import api
 
     outs = []
     for i in range(2):
@@ -53,7 +53,7 @@ def test_two_processes_and_thread_counts_are_byte_identical(source, tmp_path):
 
 
 def test_api_and_cli_agree(source, tmp_path):
-    from plugins import api
+    from meshmark.plugins import api
 
     api.embed(source, key=KEY, message="hi", output=tmp_path / "api.ply", record=tmp_path / "api.mmrec")
     mesh, rec = _cli_embed(source, tmp_path / "cli")

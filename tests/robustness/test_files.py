@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from meshmark.plugins.io import read_mesh, write_mesh
 
-from plugins.io import read_mesh, write_mesh
 from tests.robustness.helpers import KEY, ROOT, assert_clean_error, cli, sphere
 
 
@@ -77,9 +77,9 @@ def test_refused_embed_leaves_no_record_behind(source, tmp_path):
 
 
 def test_io_write_never_overwrites_the_mesh_input(source, tmp_path):
-    from flow import StageContext
-    from plugins.io.stages import write
-    from plugins.mesh import Mesh
+    from meshmark.flow import StageContext
+    from meshmark.plugins.io.stages import write
+    from meshmark.plugins.mesh import Mesh
 
     V, F, _ = read_mesh(source)
     mesh = Mesh(V + 1.0, F, name="in", path=str(source))
@@ -109,8 +109,8 @@ def test_pipeline_writing_an_existing_file_needs_force(source, tmp_path):
 
 
 def test_failed_writes_leave_no_partial_or_temporary_file(tmp_path):
-    from plugins.compress.mmz import compress_file
-    from plugins.watermark.record import write_record
+    from meshmark.plugins.compress.mmz import compress_file
+    from meshmark.plugins.watermark.record import write_record
 
     V, F = sphere(2)
     with pytest.raises(ValueError, match="float32"):
@@ -152,7 +152,7 @@ def _check_complete(folder: Path) -> list[str]:
         elif p.suffix in (".ply", ".obj", ".off", ".stl"):
             read_mesh(p)
         elif p.suffix == ".mmrec":
-            from plugins.watermark.record import read_record
+            from meshmark.plugins.watermark.record import read_record
 
             read_record(p)
         elif p.suffix == ".png":
@@ -167,7 +167,7 @@ def test_interrupted_run_leaves_complete_files_and_says_what_finished(tmp_path, 
         pytest.importorskip("distributed")
     out = tmp_path / "run"
     extra = ["--executor", "dask", "--workers", "2"] if executor == "dask" else []
-    proc = subprocess.Popen([sys.executable, "-m", "flow.cli", "run", "paper", "--set", "models=[synthetic:5]",
+    proc = subprocess.Popen([sys.executable, "-m", "meshmark.flow.cli", "run", "paper", "--set", "models=[synthetic:5]",
                              "--out", str(out), *extra], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, preexec_fn=_default_sigint)
     try:
@@ -238,7 +238,7 @@ def _alive(pids: set[int]) -> list[int]:
 
 
 def test_record_write_failing_midway_leaves_nothing(tmp_path, monkeypatch):
-    import plugins.watermark.record as R
+    import meshmark.plugins.watermark.record as R
 
     def broken_fsync(fd):
         raise OSError(28, "No space left on device")
@@ -250,7 +250,7 @@ def test_record_write_failing_midway_leaves_nothing(tmp_path, monkeypatch):
 
 
 def test_mesh_write_failing_midway_leaves_nothing(tmp_path):
-    from plugins.io.common import atomic_write
+    from meshmark.plugins.io.common import atomic_write
 
     def write(fh):
         fh.write(b"half of it")

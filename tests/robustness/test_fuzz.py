@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from meshmark.plugins.io import MeshFormatError, read_mesh, write_mesh
 
-from plugins.io import MeshFormatError, read_mesh, write_mesh
 from tests.robustness.helpers import ROOT, TETRA_F, TETRA_V, obj_bytes
 
 pytestmark = pytest.mark.slow
@@ -197,7 +197,7 @@ REC_KEY = "fuzz-record-key"
 
 
 def _record_seed() -> bytes:
-    from plugins.watermark.record import write_record
+    from meshmark.plugins.watermark.record import write_record
 
     rng = np.random.default_rng(0)
     arrays = {"V": rng.normal(size=(6, 3)), "F": OCTA_F.astype(np.int64), "bits": rng.integers(0, 2, 9, dtype=np.uint8),
@@ -222,7 +222,7 @@ def _refix_record(b: bytes) -> bytes:
 @FUZZ
 @given(inputs([REC_SEED]), st.booleans(), st.booleans())
 def test_fuzz_record(data, refix, with_key):
-    from plugins.watermark.record import RecordError, read_record
+    from meshmark.plugins.watermark.record import RecordError, read_record
 
     if refix:
         data = _refix_record(data)
@@ -243,8 +243,8 @@ def test_fuzz_record(data, refix, with_key):
 
 # ------------------------------------------------------------------------------------ compressed
 def _mmz_seed() -> bytes:
-    from plugins.compress.mmz import compress_mesh
-    from plugins.io.synthetic import icosphere
+    from meshmark.plugins.compress.mmz import compress_mesh
+    from meshmark.plugins.io.synthetic import icosphere
 
     V, F = icosphere(1)
     data, _ = compress_mesh(V, F, face_ratio=1.0)
@@ -263,8 +263,8 @@ def _refix_mmz(b: bytes) -> bytes:
 @FUZZ
 @given(inputs([MMZ_SEED]), st.booleans())
 def test_fuzz_mmz(data, refix):
-    from plugins.compress.mlff import load_model
-    from plugins.compress.mmz import CompressedFileError, decompress_mesh
+    from meshmark.plugins.compress.mlff import load_model
+    from meshmark.plugins.compress.mmz import CompressedFileError, decompress_mesh
 
     if refix:
         data = _refix_mmz(data)
@@ -293,7 +293,7 @@ YAML_SEEDS = [
 
 @pytest.fixture(scope="module")
 def registry():
-    from flow.plugins import load_plugins
+    from meshmark.flow.plugins import load_plugins
 
     return load_plugins().registry
 
@@ -301,9 +301,9 @@ def registry():
 @FUZZ
 @given(data=inputs(YAML_SEEDS, "abcdefgknoprstuxyz:{}[]-,&*!|>'\"#${}.\n "))
 def test_fuzz_yaml(registry, data):
-    from flow.config import load_pipeline
-    from flow.errors import ConfigError
-    from flow.graph import Graph
+    from meshmark.flow.config import load_pipeline
+    from meshmark.flow.errors import ConfigError
+    from meshmark.flow.graph import Graph
 
     text = data.decode("utf-8", errors="replace")
     try:

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from meshmark.plugins.io import write_mesh
+from meshmark.plugins.watermark import record as R
 
-from plugins.io import write_mesh
-from plugins.watermark import record as R
 from tests.robustness.helpers import KEY, assert_clean_error, cli, sphere
 
 # pieces of the key a leak could show (whole, a prefix, the distinctive middle)
@@ -20,7 +20,7 @@ LEAKS = [KEY.encode(), KEY[:20].encode(), b"7f3a9c-do-not-leak"]
 
 @pytest.fixture(scope="module")
 def marked():
-    from plugins import api
+    from meshmark.plugins import api
 
     V, F = sphere(3)
     return api.embed((V, F), key=KEY, message="hi")
@@ -198,7 +198,7 @@ def _one_char_apart() -> tuple[str, str]:
 
 
 def test_keys_one_character_apart_give_unrelated_layouts(marked):
-    from plugins.watermark.spread import chip_layout
+    from meshmark.plugins.watermark.spread import chip_layout
 
     salt = marked.record.salt
     M, n = 20_000, 64
@@ -222,7 +222,7 @@ def test_keys_one_character_apart_give_unrelated_layouts(marked):
 
 
 def test_key_check_differs_for_close_keys(marked):
-    from plugins.watermark import keys
+    from meshmark.plugins.watermark import keys
 
     k1, k2 = _one_char_apart()
     salt = marked.record.salt

@@ -8,9 +8,9 @@ import time
 from pathlib import Path
 
 import pytest
+from meshmark.flow.config import MAX_FILE_BYTES, load_pipeline, parse_overrides
+from meshmark.flow.errors import ConfigError
 
-from flow.config import MAX_FILE_BYTES, load_pipeline, parse_overrides
-from flow.errors import ConfigError
 from tests.robustness.helpers import ROOT, assert_clean_error, cli
 
 MINIMAL = """pipeline: safe
@@ -22,7 +22,7 @@ nodes:
 
 @pytest.fixture(scope="module")
 def registry():
-    from flow.plugins import load_plugins
+    from meshmark.flow.plugins import load_plugins
 
     return load_plugins().registry
 
@@ -113,8 +113,8 @@ def test_no_file_inclusion(registry, tmp_path):
 
 
 @pytest.mark.parametrize("stage,impl", [("os.system", None), ("subprocess.run", None), ("antigravity", None),
-                                        ("plugins.io.stages", None), ("mesh.prepare", "os:system"),
-                                        ("mesh.prepare", "plugins.prepare.stages:prepare"),
+                                        ("meshmark.plugins.io.stages", None), ("mesh.prepare", "os:system"),
+                                        ("mesh.prepare", "meshmark.plugins.prepare.stages:prepare"),
                                         ("builtins.eval", None)])
 def test_a_pipeline_cannot_name_a_python_module(registry, stage, impl):
     before = set(sys.modules)

@@ -4,7 +4,7 @@ This is all a plugin needs: stages decorated with ``@flow.stage`` and one ``@hoo
 """
 
 
-from flow import hookimpl, stage
+from meshmark.flow import hookimpl, stage
 
 
 @stage("attack.bulge", "example")
