@@ -1,6 +1,8 @@
 # meshmark: two commands do everything on a fresh machine.
 #   make demo   create .venv, install meshmark, run the paper pipeline on the built-in model
 #   make test   create .venv, install meshmark with its test and training extras, run the tests
+#               (the fast suite, then the fuzz targets at 10,000 examples each)
+#   make bench  run every benchmark with quick settings (benchmarks/run_all.py; --full for README's)
 PYTHON ?= python3
 VENV   ?= .venv
 BIN     = $(VENV)/bin
@@ -28,7 +30,8 @@ demo: $(VENV)/.demo-installed
 	@echo "report: runs/demo/report.md"
 
 test: $(VENV)/.test-installed
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m "not fuzz"
+	MESHMARK_FUZZ_EXAMPLES=10000 $(BIN)/python -m pytest -q -m fuzz
 
 lint: $(VENV)/.test-installed
 	$(BIN)/python -m ruff check .

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +10,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT.parent / "shared" / "models"
+REAL = MODELS / "real"
 
 
 @pytest.fixture(scope="session")
@@ -25,6 +27,44 @@ def shared_model(name: str) -> Path:
     if not p.exists():
         pytest.skip(f"test mesh {name} not found in {MODELS}")
     return p
+
+
+def real_model(name: str) -> Path:
+    """Path of one real-world file of ``../shared/models/real``, skipping the test when it is absent."""
+    p = REAL / name
+    if not p.exists():
+        pytest.skip(f"real-world file {name} not found in {REAL}")
+    return p
+
+
+# -- CI must not skip silently: when ../shared/models is there, a test that skips for want of a model fails
+# the run (a renamed or missing file would otherwise turn a model test into a silent skip).
+# MESHMARK_ALLOW_MODEL_SKIPS=1 lifts this for a partial local copy of the folder.
+_model_skips: list[tuple[str, str]] = []
+
+
+def _skip_reason(report) -> str:
+    longrepr = report.longrepr
+    return str(longrepr[-1]) if isinstance(longrepr, tuple) else str(longrepr)
+
+
+def pytest_runtest_logreport(report):
+    if report.skipped and MODELS.is_dir():
+        reason = _skip_reason(report)
+        if str(MODELS) in reason:
+            _model_skips.append((report.nodeid, reason))
+
+
+def pytest_terminal_summary(terminalreporter):
+    if _model_skips and os.environ.get("MESHMARK_ALLOW_MODEL_SKIPS") != "1":
+        terminalreporter.section("model tests skipped although ../shared/models is present", red=True)
+        for nodeid, reason in _model_skips:
+            terminalreporter.line(f"{nodeid}: {reason}")
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if _model_skips and exitstatus == 0 and os.environ.get("MESHMARK_ALLOW_MODEL_SKIPS") != "1":
+        session.exitstatus = 1
 
 
 @pytest.fixture

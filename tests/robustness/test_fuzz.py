@@ -25,10 +25,11 @@ from meshmark.plugins.io import MeshFormatError, read_mesh, write_mesh
 
 from tests.robustness.helpers import ROOT, TETRA_F, TETRA_V, obj_bytes
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.fuzz]
 
-# 10,000 cases per target (CI); MESHMARK_FUZZ_EXAMPLES=500 for a quick local run
-N = int(os.environ.get("MESHMARK_FUZZ_EXAMPLES", "10000"))
+# 300 cases per target by default (a developer's `pytest`); `make test` (and so CI) runs these targets again as
+# their own job with MESHMARK_FUZZ_EXAMPLES=10000
+N = int(os.environ.get("MESHMARK_FUZZ_EXAMPLES", "300"))
 FUZZ = settings(max_examples=N, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                        HealthCheck.filter_too_much, HealthCheck.large_base_example])
