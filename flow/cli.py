@@ -14,13 +14,13 @@ import warnings
 
 from meshmark.flow import __version__
 from meshmark.flow.config import parse_overrides
-from meshmark.flow.errors import ConfigError, MeshmarkError
+from meshmark.flow.errors import ConfigError, ExitCode, MeshmarkError
 from meshmark.flow.execute import build_graph, executors, run_pipeline
 
 __all__ = ["main", "build_parser"]
 
 
-def _print_result(result, run_dir, *, quiet: bool) -> None:
+def _print_result(result, run_dir, *, quiet: bool, debug: bool = False) -> None:
     if not quiet:
         print(result.summary_table(), file=sys.stderr)
     for nid, st in result.stats.items():
@@ -32,6 +32,8 @@ def _print_result(result, run_dir, *, quiet: bool) -> None:
             continue
         if shown < 10:
             print(f"error: {f.error}", file=sys.stderr)
+            if debug and f.detail:
+                print(f.detail.rstrip(), file=sys.stderr)
         shown += 1
     if shown > 10:
         print(f"... and {shown - 10} more failures (see {run_dir / 'manifest.json'})", file=sys.stderr)
@@ -50,7 +52,7 @@ def cmd_run(args, plugins) -> int:
         args.pipeline, overrides=overrides, out=args.out, executor=args.executor, executor_options=options,
         quiet=args.quiet, plugins=plugins, force=args.force, argv=sys.argv[1:],
     )
-    _print_result(result, run_dir, quiet=args.quiet)
+    _print_result(result, run_dir, quiet=args.quiet, debug=bool(getattr(args, "debug", False)))
     if args.json:
         print(json.dumps({"ok": result.ok, "run_dir": str(run_dir), "items": len(result.items),
                           "failures": [f.error for f in result.failures if not f.upstream]}))
@@ -64,14 +66,14 @@ def cmd_check(args, plugins) -> int:
     else:
         print(graph.render())
         print("ok: the pipeline is valid")
-    return 0
+    return ExitCode.OK
 
 
 def cmd_stages(args, plugins) -> int:
     specs = plugins.registry.specs()
     if args.json:
         print(json.dumps([s.describe() for s in specs], indent=2, default=repr))
-        return 0
+        return ExitCode.OK
     current = None
     for s in specs:
         if s.stage != current:
@@ -84,7 +86,7 @@ def cmd_stages(args, plugins) -> int:
         for p in s.params.values():
             default = "required" if p.required else f"default {p.default!r}"
             print(f"      --{p.name}: {p.type_name} ({default})")
-    return 0
+    return ExitCode.OK
 
 
 def cmd_plugins(args, plugins) -> int:
@@ -97,14 +99,14 @@ def cmd_plugins(args, plugins) -> int:
                "entry_point": e.entry_point, "error": e.error} for e in plugins.errors]
     if args.json:
         print(json.dumps({"plugins": rows, "errors": errors}, indent=2))
-        return 0
+        return ExitCode.OK
     for r in rows:
         print(f"{r['name']}  {r['distribution']} {r['version']}  ({len(r['stages'])} stages)")
         for s in r["stages"]:
             print(f"    {s}")
     for e in errors:
         print(f"BROKEN {e['name']}  {e['distribution']} {e['version']}  {e['entry_point']}: {e['error']}")
-    return 0
+    return ExitCode.OK
 
 
 def build_parser(plugins=None) -> argparse.ArgumentParser:
@@ -162,12 +164,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not getattr(args, "handler", None):
         parser.print_help()
-        return 2
+        return ExitCode.BAD_INPUT
     try:
-        return int(args.handler(args, plugins) or 0)
+        args.debug = bool(getattr(args, "debug", False) or debug)
+        return int(args.handler(args, plugins) or ExitCode.OK)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 130
+        return ExitCode.INTERRUPTED
     except ConfigError as exc:
         if debug:
             raise
@@ -177,12 +180,12 @@ def main(argv: list[str] | None = None) -> int:
         if debug:
             raise
         print(f"error: {exc}", file=sys.stderr)
-        return getattr(exc, "exit_code", 2)
+        return getattr(exc, "exit_code", ExitCode.BAD_INPUT)
     except Exception as exc:  # noqa: BLE001
         if debug:
             raise
         print(f"error: unexpected {type(exc).__name__}: {exc} (rerun with --debug for the traceback)", file=sys.stderr)
-        return 3
+        return ExitCode.INTERNAL
 
 
 def run() -> None:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import graphlib
 
+from meshmark.flow.redact import MASK, redact_data
+
 __all__ = ["Ref", "Node", "Graph", "build_order"]
 
 
@@ -34,6 +36,7 @@ class Node:
     source: bool = False
     sink: bool = False
     plugin: str = "?"
+    secret_params: tuple[str, ...] = ()  # params filled from a secret pipeline param (redacted when written)
 
     @property
     def constant(self) -> bool:
@@ -72,30 +75,36 @@ class Graph:
         return [str(self.params[n]) for n in self.secrets if self.params.get(n) not in (None, "")]
 
     def redacted(self, value):
-        """*value* (plain data) with every secret value replaced by ``***``."""
-        secrets = self.secret_values
-        if not secrets:
-            return value
-        if isinstance(value, str):
-            for s in secrets:
-                value = value.replace(s, "***")
-            return value
-        if isinstance(value, dict):
-            return {k: self.redacted(v) for k, v in value.items()}
-        if isinstance(value, list | tuple):
-            return [self.redacted(v) for v in value]
-        return value
+        """Free text or plain data with every whole-token occurrence of a secret value replaced by ``***``.
+
+        For messages and tracebacks; structured fields are redacted by place
+        (:meth:`redacted_params`, :meth:`redacted_node_params`), see :mod:`meshmark.flow.redact`.
+        """
+        return redact_data(value, self.secret_values)
+
+    def redacted_params(self) -> dict:
+        """The pipeline params with the values of secret ones replaced by ``***``."""
+        return {k: (MASK if k in self.secrets and v not in (None, "") else v) for k, v in self.params.items()}
+
+    def redacted_node_params(self, node: Node) -> dict:
+        """A node's params with those filled from a secret param replaced by ``***``."""
+        return {k: (MASK if k in node.secret_params else v) for k, v in node.params.items()}
 
     def to_dict(self) -> dict:
-        return self.redacted({
+        nodes = []
+        for n in self.order:
+            d = self.nodes[n].to_dict()
+            d["params"] = self.redacted_node_params(self.nodes[n])
+            nodes.append(d)
+        return {
             "pipeline": self.name,
             "description": self.description,
             "file": self.file,
             "seed": self.seed,
-            "params": self.params,
+            "params": self.redacted_params(),
             "secrets": list(self.secrets),
-            "nodes": [self.nodes[n].to_dict() for n in self.order],
-        })
+            "nodes": nodes,
+        }
 
     def downstream(self, node_id: str) -> set[str]:
         """Every node that depends (transitively) on *node_id*."""
@@ -113,12 +122,12 @@ class Graph:
         """A human-readable listing of the expanded graph (``meshmark check``)."""
         lines = [f"pipeline {self.name!r} ({len(self.nodes)} nodes after expansion) from {self.file}"]
         if self.params:
-            lines.append("params: " + ", ".join(f"{k}={v!r}" for k, v in self.redacted(self.params).items()))
+            lines.append("params: " + ", ".join(f"{k}={v!r}" for k, v in self.redacted_params().items()))
         for nid in self.order:
             n = self.nodes[nid]
             ins = "; ".join(f"{k} <- {', '.join(str(r) for r in v)}" for k, v in n.inputs.items())
             kind = "source" if n.source else "sink" if n.sink else ""
-            ps = ", ".join(f"{k}={v!r}" for k, v in self.redacted(n.params).items())
+            ps = ", ".join(f"{k}={v!r}" for k, v in self.redacted_node_params(n).items())
             seg = f" +[{'/'.join(n.segments)}]" if n.segments else ""
             lines.append(f"  {nid}: {n.stage}:{n.impl}{' (' + kind + ')' if kind else ''}{seg}")
             if ins:

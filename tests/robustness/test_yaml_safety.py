@@ -166,3 +166,112 @@ def test_shipped_pipelines_are_plain_data():
     for p in sorted((ROOT / "pipelines").glob("*.yaml")):
         text = p.read_text()
         assert "!!" not in text and "&" not in text.replace("&&", ""), p.name
+
+
+# -- nesting depth and the size of the expanded graph (issue 15, item 2) ----------------------
+
+def _nested_flow(depth: int) -> str:
+    return "[" * depth + "1" + "]" * depth
+
+
+@pytest.mark.parametrize("where", ["param", "node param", "description", "block mapping"])
+def test_deep_nesting_is_refused_with_the_line_not_a_recursion_error(registry, where):
+    deep = _nested_flow(20_000)  # 40 KB, far past Python's recursion limit in the composer
+    text = {
+        "param": MINIMAL.replace("pipeline: safe\n", f"pipeline: safe\nparams:\n  deep: {deep}\n"),
+        "node param": MINIMAL + f"  write: {{stage: io.write, inputs: {{mesh: prepare.mesh}}, params: {{path: {deep}}}}}\n",
+        "description": MINIMAL + f"description: {deep}\n",
+        "block mapping": MINIMAL + "description:\n" + "".join("  " * i + f"k{i}:\n" for i in range(1, 400)) + "  " * 400 + "x: 1\n",
+    }[where]
+    t0 = time.perf_counter()
+    err = _problems(registry, text, "deep.yaml")
+    assert time.perf_counter() - t0 < 5.0
+    assert len(err.problems) == 1 and "nested deeper than 32 levels" in str(err), str(err)
+    assert err.problems[0].line is not None and str(err).startswith("1 problem in pipeline:\n  deep.yaml:")
+
+
+def test_deep_nesting_in_set_overrides_is_refused(registry, tmp_path):
+    with pytest.raises(ConfigError, match="nested deeper than 32 levels") as info:
+        parse_overrides([f"models={_nested_flow(50_000)}"])
+    assert "--set" in str(info.value)
+    deep: list = [1]
+    for _ in range(100_000):  # built in Python (the API's params), never parsed
+        deep = [deep]
+    text = MINIMAL.replace("pipeline: safe\n", "pipeline: safe\nparams:\n  models: [synthetic:2]\n").replace(
+        '["synthetic:2"]', '"${models}"')
+    with pytest.raises(ConfigError, match="nested deeper than 32 levels"):
+        load_pipeline("p.yaml", registry, text=text, overrides={"models": deep})
+    p = tmp_path / "p.yaml"
+    p.write_text(text)
+    assert_clean_error(cli("check", p, "--set", f"models={_nested_flow(50_000)}"), "nested deeper", code=2)
+
+
+def _sweep_text(*counts: int) -> str:
+    nodes = MINIMAL
+    prev = "prepare.mesh"
+    for i, count in enumerate(counts):
+        values = ", ".join(str(j) for j in range(count))
+        nodes += (f"  noise{i}: {{stage: attack.noise, inputs: {{mesh: {prev}}}, "
+                  f"sweep: {{seed: [{values}]}}, params: {{intensity: 0.001}}}}\n")
+        prev = f"noise{i}"
+    return nodes
+
+
+def test_a_small_file_sweeping_a_million_values_is_refused_fast(registry, tmp_path):
+    text = (MINIMAL + "  noise: {stage: attack.noise, inputs: {mesh: prepare.mesh}, sweep: {"
+            + "intensity: [" + ", ".join(f"0.{j:03d}" for j in range(1000)) + "], "
+            + "seed: [" + ", ".join(str(j) for j in range(1000)) + "]}}\n")
+    assert len(text) < 12_500
+    t0 = time.perf_counter()
+    err = _problems(registry, text, "sweep.yaml")
+    assert time.perf_counter() - t0 < 2.0
+    msg = str(err)
+    assert "1,000,002 nodes" in msg and "node 'noise'" in msg and "1000 'intensity' x 1000 'seed'" in msg, msg
+    assert "at most 10,000 nodes" in msg and "--set" in msg
+    p = tmp_path / "sweep.yaml"
+    p.write_text(text)
+    t0 = time.perf_counter()
+    assert_clean_error(cli("check", p), "at most 10,000 nodes", code=2)
+    assert time.perf_counter() - t0 < 20.0
+
+
+def test_chained_sweeps_are_bounded_by_their_input_references(registry):
+    load_pipeline("ok.yaml", registry, text=_sweep_text(50, 50))  # 100 nodes, 2,550 references: fine
+    err = _problems(registry, _sweep_text(500, 500), "chain.yaml")  # 1,002 nodes but 250,501 references
+    assert "250,501 input references" in str(err) and "node 'noise1'" in str(err), str(err)
+
+
+# -- templates (issue 15, item 11) -------------------------------------------------------------
+
+@pytest.mark.parametrize("template", ["{name.__class__}.ply", "{name[0]}.ply", "{name.__class__.__init__}.ply",
+                                      "{}.ply", "{name:{key}}.ply"])
+def test_path_templates_refuse_attribute_and_index_access(registry, tmp_path, template):
+    text = MINIMAL + f"  write: {{stage: io.write, inputs: {{mesh: prepare.mesh}}, params: {{path: '{template}'}}}}\n"
+    err = _problems(registry, text, "t.yaml")
+    assert "t.yaml:5: node 'write':" in str(err) and "path template" in str(err), str(err)
+    proc = _run_pipeline_file(tmp_path, template)
+    assert_clean_error(proc, "path template", code=2)
+    assert not list((tmp_path / "run").glob("*.ply")) if (tmp_path / "run").exists() else True
+
+
+def test_path_template_is_refused_by_the_stage_itself(tmp_path):
+    from meshmark.flow import StageContext
+    from meshmark.plugins.io.stages import write
+    from meshmark.plugins.mesh import Mesh
+
+    from tests.robustness.helpers import sphere
+
+    V, F = sphere(1)
+    context = StageContext(node="write", run_dir=tmp_path)
+    with pytest.raises(ValueError, match="attribute or index access"):
+        write(Mesh(V, F, name="m"), path="{name.__class__.__init__.__globals__}.ply", context=context)
+    assert write(Mesh(V, F, name="m"), path="{name}-{key}.ply", context=context).meta["written"].endswith("m-.ply")
+
+
+def test_tags_refuse_attribute_access(registry):
+    text = MINIMAL + ("  noise: {stage: attack.noise, inputs: {mesh: prepare.mesh}, sweep: {seed: [1, 2]}, "
+                      "params: {intensity: 0.001}, tag: 'n={seed.__class__}'}\n")
+    err = _problems(registry, text, "tag.yaml")
+    assert "tag.yaml:5: node 'noise': tag" in str(err) and "attribute or index access" in str(err), str(err)
+    graph = load_pipeline("tag.yaml", registry, text=text.replace("{seed.__class__}", "{seed}"))
+    assert [n.segments for n in graph.nodes.values() if n.base == "noise"] == [("n=1",), ("n=2",)]
