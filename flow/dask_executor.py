@@ -237,8 +237,14 @@ class DaskExecutor:
                 stats.setdefault(nid, NodeStats())
         source_id = next((n for n in graph.order if graph.nodes[n].source), None)
         run_id = uuid.uuid4().hex
-        payload = cloudpickle.dumps((graph, settings, self.registry_factory))
-        state = {"setup": False}
+        state = {"setup": False, "payload": None}
+
+        def payload() -> bytes:
+            # pickled at the first submit, after the source has started: it has registered the run's
+            # inputs by then (settings.inputs), and workers refuse to write them
+            if state["payload"] is None:
+                state["payload"] = cloudpickle.dumps((graph, settings, self.registry_factory))
+            return state["payload"]
 
         def deliver(key, future):
             try:
@@ -279,7 +285,7 @@ class DaskExecutor:
                     with warnings.catch_warnings():
                         # each value travels once, with its task: dask's advice against large graphs does not apply
                         warnings.filterwarnings("ignore", message="Sending large graph", category=UserWarning)
-                        future = client.submit(_process_on_worker, run_id, payload, key, value, source_id,
+                        future = client.submit(_process_on_worker, run_id, payload(), key, value, source_id,
                                                key=f"meshmark-{run_id}-{index}", pure=False)
                     pending.append((key, future))
                     index += 1
@@ -288,7 +294,7 @@ class DaskExecutor:
                         deliver(*pending.popleft())
                 if index == 0 and any(graph.nodes[n].constant and not graph.nodes[n].sink for n in graph.order):
                     # no item reached a worker: still evaluate the constants once, as the local executor does
-                    pending.append((None, client.submit(_process_on_worker, run_id, payload, None, None, source_id,
+                    pending.append((None, client.submit(_process_on_worker, run_id, payload(), None, None, source_id,
                                                         key=f"meshmark-{run_id}-setup", pure=False)))
                 while pending:
                     deliver(*pending.popleft())

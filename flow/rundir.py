@@ -7,10 +7,12 @@ import importlib.metadata as md
 import json
 import os
 import platform
-import tempfile
 from pathlib import Path
 
 import yaml
+from meshmark.flow.errors import MeshmarkError
+from meshmark.flow.files import HOST_TAG, process_alive, remove_stale_temporaries, write_file
+from meshmark.flow.redact import redact_argv
 
 DEPENDENCIES = ("numpy", "scipy", "libigl", "fast-simplification", "onnxruntime", "pluggy", "PyYAML",
                 "matplotlib", "pillow", "torch", "dask", "distributed", "DracoPy")
@@ -43,21 +45,54 @@ def default_run_dir(name: str, root: Path = Path("runs")) -> Path:
 
 
 def atomic_write_text(path: Path, text: str) -> None:
-    """Write *text* to *path* through a temporary file and a rename."""
+    """Write *text* to *path* atomically; the run folder's own files (manifest, pipeline) are always replaced."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    write_file(path, text, force=True)
+
+
+PREVIOUS_MANIFEST = "previous-manifest.json"
+
+
+def recover_interrupted(path: Path) -> dict | None:
+    """Clean up after an earlier run of the folder *path* that was killed (``kill -9``, power loss).
+
+    Its stale temporary files are removed, and a manifest it left at ``"running"`` is marked
+    ``"interrupted"`` and kept as ``previous-manifest.json``.
+
+    Returns
+    -------
+    dict or None
+        What was found (``status``, ``started``, ``stale_temporaries_removed``), or None when nothing was.
+
+    Raises
+    ------
+    MeshmarkError
+        The manifest says ``"running"`` and its process is still running: two runs would mix their files.
+    """
+    path = Path(path)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600; run folders are meant to be shared
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+        old = json.loads((path / "manifest.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        old = None
+    running = isinstance(old, dict) and old.get("status") == "running"
+    proc = old.get("process") if running and isinstance(old.get("process"), dict) else {}
+    pid = proc.get("pid")
+    if (running and proc.get("host") == HOST_TAG and isinstance(pid, int) and pid != os.getpid()
+            and process_alive(pid)):
+        raise MeshmarkError(f"run folder {str(path)!r} is in use by a run still going (process {pid}, started "
+                            f"{old.get('started')}); choose another --out")
+    removed = remove_stale_temporaries(path, recursive=True)
+    if not running and not removed:
+        return None
+    found = {"stale_temporaries_removed": len(removed)}
+    if running:
+        old["status"] = "interrupted"
+        old["interrupted_found"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+        atomic_write_text(path / PREVIOUS_MANIFEST, json.dumps(old, indent=2) + "\n")
+        found.update(status="interrupted", pipeline=old.get("pipeline"), started=old.get("started"),
+                     manifest=PREVIOUS_MANIFEST)
+    return found
 
 
 class RunFolder:
@@ -66,6 +101,7 @@ class RunFolder:
     def __init__(self, path: Path, graph, *, plugins: dict, executor: str, argv: list[str] | None = None):
         self.path = Path(path)
         self.path.mkdir(parents=True, exist_ok=True)
+        previous = recover_interrupted(self.path)
         self.graph = graph
         self.started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
         self.manifest = {
@@ -74,12 +110,15 @@ class RunFolder:
             "status": "running",
             "started": self.started,
             "executor": executor,
-            "argv": graph.redacted(list(argv or [])),
-            "params": graph.redacted(graph.params),
+            "argv": redact_argv(argv or [], graph.secrets),  # secrets by place: --key V, --set key=V
+            "params": graph.redacted_params(),
             "seed": graph.seed,
             "versions": versions(),
             "plugins": plugins,
+            "process": {"pid": os.getpid(), "host": HOST_TAG},
         }
+        if previous:
+            self.manifest["previous_run"] = previous
         atomic_write_text(self.path / "pipeline.yaml", yaml.safe_dump(_jsonable(graph.to_dict()), sort_keys=False))
         self._write_manifest()
         self._items = open(self.path / "items.jsonl", "a", encoding="utf-8")  # noqa: SIM115
@@ -88,11 +127,15 @@ class RunFolder:
         atomic_write_text(self.path / "manifest.json", json.dumps(_jsonable(self.manifest), indent=2) + "\n")
 
     def item_done(self, record: dict) -> None:
-        self._items.write(json.dumps(self.graph.redacted(_jsonable(record))) + "\n")
+        record = _jsonable(record)
+        if "failures" in record:  # free text: secrets redacted by whole token; the other fields carry none
+            record["failures"] = self.graph.redacted(record["failures"])
+        self._items.write(json.dumps(record) + "\n")
         self._items.flush()
 
     def finish(self, result) -> None:
         self._items.close()
+        text = self.graph.redacted  # free text (errors, warnings, summaries): secrets redacted by whole token
         self.manifest.update(
             status="interrupted" if result.interrupted else ("ok" if result.ok else "failed"),
             finished=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
@@ -101,13 +144,14 @@ class RunFolder:
             items_failed=sum(1 for i in result.items if i["status"] != "ok"),
             nodes={
                 nid: {"ok": s.ok, "failed": s.failed, "upstream_failed": s.upstream_failed,
-                      "seconds": round(s.seconds, 6), "first_error": s.first_error, "warnings": s.warnings}
+                      "seconds": round(s.seconds, 6), "first_error": text(s.first_error),
+                      "warnings": text(_jsonable(s.warnings))}
                 for nid, s in result.stats.items()
             },
-            failures=[{"node": f.node, "item": f.key, "error": f.error} for f in result.failures[:200]],
-            sinks=result.sink_summaries,
+            failures=[{"node": f.node, "item": f.key, "error": text(f.error)} for f in result.failures[:200]],
+            sinks=text(_jsonable(result.sink_summaries)),
         )
-        self.manifest = self.graph.redacted(_jsonable(self.manifest))
+        self.manifest = _jsonable(self.manifest)
         self._write_manifest()
 
 

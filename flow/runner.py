@@ -30,6 +30,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from meshmark.flow.errors import ExitCode, is_user_error, stage_failure_message
+from meshmark.flow.files import RunInputs, protecting
 from meshmark.flow.graph import Graph, Node
 from meshmark.flow.registry import StageRegistry
 from meshmark.flow.stage import Emit, StageContext, StageSpec
@@ -124,6 +126,7 @@ class RunSettings:
     force: bool = False
     pipeline_dir: Path | None = None
     collect: frozenset[str] = frozenset()
+    inputs: RunInputs = dataclasses.field(default_factory=RunInputs)  # shared by every stage context of the run
 
 
 @dataclasses.dataclass
@@ -146,8 +149,8 @@ class RunResult:
     @property
     def exit_code(self) -> int:
         if self.interrupted:
-            return 130
-        return 0 if self.ok else 1
+            return ExitCode.INTERRUPTED
+        return ExitCode.OK if self.ok else ExitCode.FAILED
 
     def summary_table(self) -> str:
         rows = [("node", "stage", "ok", "failed", "upstream_failed", "seconds")]
@@ -207,7 +210,7 @@ class _Callable:
         self.context = StageContext(
             node=node.id, run_dir=settings.run_dir, seed=settings.seed,
             allowed_outputs=tuple(settings.allowed_outputs), force=settings.force,
-            pipeline_dir=settings.pipeline_dir,
+            pipeline_dir=settings.pipeline_dir, inputs=settings.inputs,
         )
         params = dict(node.params)
         if spec.is_class:
@@ -227,13 +230,28 @@ class _Callable:
         extra = dict(self.params)
         if self.spec.wants_context and not self.spec.is_class:
             extra["context"] = self.context
-        result = self.fn(**kwargs, **extra)
+        with protecting(self.context.inputs):  # every write of the stage refuses the run's inputs
+            result = self.fn(**kwargs, **extra)
+        if inspect.isgenerator(result):
+            result = _protected_generator(result, self.context.inputs)
         return result, self.context.messages
 
     def close(self):
         self.context.key = ""
         closer = getattr(self.instance, "close", None)
-        return closer() if closer else None
+        with protecting(self.context.inputs):
+            return closer() if closer else None
+
+
+def _protected_generator(generator, inputs: RunInputs):
+    """A generator stage's items, each computed with the run's inputs protected (as a plain stage's call)."""
+    while True:
+        with protecting(inputs):
+            try:
+                item = next(generator)
+            except StopIteration:
+                return
+        yield item
 
 
 def _select(value, attr: str | None):
@@ -301,13 +319,12 @@ class ItemProcessor:
                         stats.warnings.append(m)
             except Exception as exc:  # noqa: BLE001 - a failure on one item is data
                 inputs = ", ".join(f"{k}={describe_value(v)}" for k, v in kwargs.items())
-                item = f"on item {key_str(okey)!r}" if okey else "while setting up the run"
-                msg = f"node {nid!r} ({node.stage}:{node.impl} from {node.plugin}) failed {item}: {type(exc).__name__}: {exc}"
-                if inputs:
-                    msg += f" [inputs: {inputs}]"
+                stage_id = f"{node.stage}:{node.impl}" + ("" if is_user_error(exc) else f" from {node.plugin}")
+                msg = stage_failure_message(exc, node=nid, stage=stage_id, item=key_str(okey) if okey else None)
+                detail = (f"inputs: {inputs}\n" if inputs else "") + traceback.format_exc()
                 stats.failed += 1
                 stats.first_error = stats.first_error or msg
-                failures.append(Failure(nid, key_str(okey), msg, traceback.format_exc(), exception=exc))
+                failures.append(Failure(nid, key_str(okey), msg, detail, exception=exc))
                 out[okey] = failures[-1]
             finally:
                 stats.seconds += time.perf_counter() - t0
@@ -395,10 +412,12 @@ class SinkSet:
                 st.ok += 1
                 st.warnings.extend(m for m in messages if m not in st.warnings)
             except Exception as exc:  # noqa: BLE001
-                msg = f"sink {nid!r} failed on item {key_str(key)!r}: {type(exc).__name__}: {exc}"
+                node = self.graph.nodes[nid]
+                msg = stage_failure_message(exc, node=nid, stage=f"{node.stage}:{node.impl}", item=key_str(key),
+                                            kind="sink")
                 st.failed += 1
                 st.first_error = st.first_error or msg
-                failures.append(Failure(nid, key_str(key), msg, traceback.format_exc()))
+                failures.append(Failure(nid, key_str(key), msg, traceback.format_exc(), exception=exc))
             finally:
                 st.seconds += time.perf_counter() - t0
 
@@ -410,10 +429,12 @@ class SinkSet:
             try:
                 summaries[nid] = c.close()
             except Exception as exc:  # noqa: BLE001
-                msg = f"sink {nid!r} failed while closing: {type(exc).__name__}: {exc}"
+                node = self.graph.nodes[nid]
+                msg = stage_failure_message(exc, node=nid, stage=f"{node.stage}:{node.impl}, at the end of the run",
+                                            kind="sink")
                 st.failed += 1
                 st.first_error = st.first_error or msg
-                failures.append(Failure(nid, "", msg, traceback.format_exc()))
+                failures.append(Failure(nid, "", msg, traceback.format_exc(), exception=exc))
             finally:
                 st.seconds += time.perf_counter() - t0
         return summaries
@@ -452,10 +473,11 @@ def iterate_source(graph: Graph, registry: StageRegistry, settings: RunSettings,
             t0 = time.perf_counter()
         st.seconds += time.perf_counter() - t0
     except Exception as exc:  # noqa: BLE001
-        msg = f"source {sid!r} ({node.stage}:{node.impl}) failed after {index} items: {type(exc).__name__}: {exc}"
+        msg = stage_failure_message(exc, node=sid, stage=f"{node.stage}:{node.impl}, after {index} items",
+                                    kind="source")
         st.failed += 1
         st.first_error = st.first_error or msg
-        failures.append(Failure(sid, f"#{index}", msg, traceback.format_exc()))
+        failures.append(Failure(sid, f"#{index}", msg, traceback.format_exc(), exception=exc))
 
 
 class LocalExecutor:

@@ -32,6 +32,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from meshmark.flow.files import RunInputs
+
 __all__ = ["stage", "StageSpec", "Param", "Emit", "StageContext", "STAGE_ATTR"]
 
 STAGE_ATTR = "__meshmark_stage__"
@@ -135,6 +137,10 @@ class StageContext:
         The pipeline's seed.
     allowed_outputs : tuple of Path
         Extra files named on the command line that a stage may write.
+    inputs : RunInputs
+        The files the run reads (shared by every stage of the run); no stage writes them, even with
+        ``--force``. Sources declare theirs with :meth:`register_input`; :meth:`input_path` registers
+        the files it resolves.
     """
 
     node: str
@@ -145,6 +151,7 @@ class StageContext:
     force: bool = False
     pipeline_dir: Path | None = None
     messages: list = dataclasses.field(default_factory=list)
+    inputs: RunInputs = dataclasses.field(default_factory=RunInputs)
 
     def output_path(self, name: str | Path) -> Path:
         """Resolve *name* for writing: inside the run folder, or a file named on the command line.
@@ -169,6 +176,9 @@ class StageContext:
             raise PermissionError(
                 f"node {self.node!r} may not write {str(p)!r}: it leaves the run folder {str(root)!r}"
             )
+        if target in self.inputs:
+            raise FileExistsError(f"node {self.node!r} may not write {str(p)!r}: it is an input of this run, "
+                                  f"never written even with --force")
         return target
 
     def input_path(self, name: str | Path) -> Path:
@@ -177,8 +187,20 @@ class StageContext:
         if not p.is_absolute() and self.pipeline_dir is not None and not p.exists():
             cand = self.pipeline_dir / p
             if cand.exists():
+                self.inputs.add(cand)
                 return cand
+        if p.is_file():
+            self.inputs.add(p)
         return p
+
+    def register_input(self, path: str | Path) -> Path:
+        """Declare *path* an input of the run: no stage of the run writes it, even with ``--force``.
+
+        A source that reads a list of files registers them all before it emits its first item, so a
+        writer downstream of the first item cannot replace the second before it is read.
+        """
+        self.inputs.add(path)
+        return Path(path)
 
     def warn(self, message: str) -> None:
         """Record a warning; the runner prints it and keeps it in the manifest."""

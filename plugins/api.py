@@ -72,6 +72,13 @@ def _run(pipeline: str, params: dict, *, items, collect, out=None, allowed=(), f
             tmp.cleanup()
 
 
+def _marked_name(path: Path) -> Path:
+    """``bunny.obj`` -> ``bunny-marked.obj``, ``scan.ply.gz`` -> ``scan-marked.ply.gz`` (the input's own format)."""
+    name = path.name
+    suffixes = "".join(path.suffixes[-2:]) if path.suffix.lower() == ".gz" else path.suffix
+    return path.with_name(name[: len(name) - len(suffixes)] + "-marked" + suffixes)
+
+
 def embed(
     mesh,
     *,
@@ -99,7 +106,8 @@ def embed(
         The payload: a text, an image file, or a ``"0101..."`` string (default: the built-in logo).
     output, record : path, optional
         Where to write the marked mesh and its record (default: not written, for arrays; for a
-        file input the output defaults to ``<stem>-marked.ply`` beside it).
+        file input the output defaults to ``<stem>-marked<its own extension>`` beside it: the same file
+        with only the positions changed).
     target_rms : float
         Distortion budget: area-weighted RMS displacement relative to the bbox diagonal.
     ecc : {"auto", "none", "conv", "conv+rep"}
@@ -122,7 +130,7 @@ def embed(
     allowed = []
     if items is None:
         p["input"] = src["path"]
-        output = output or Path(src["path"]).with_name(Path(src["path"]).stem + "-marked.ply")
+        output = output or _marked_name(Path(src["path"]))
         record = record or Path(output).with_suffix(".mmrec")
     if output is not None:
         p["output"] = str(Path(output).resolve())
@@ -132,6 +140,14 @@ def embed(
         allowed.append(Path(record))
     if items is not None:
         p["input"] = "memory"  # the source is fed in memory; outputs default into the run folder
+    from meshmark.flow.files import remove_stale_temporaries
+    from meshmark.plugins.watermark.stages import check_pair_outputs
+
+    # every output checked before any work: extension, folders, the input, existing files without force
+    check_pair_outputs(output, record, force=force, inputs=() if items is not None else (src["path"],))
+    for target in (output, record):  # what an earlier embed of the same files left when it was killed
+        if target is not None:
+            remove_stale_temporaries(Path(target).parent, name=Path(target).name)
     outputs, _ = _run("embed", p, items=items, collect=("record",), out=out, allowed=allowed, force=force)
     return outputs["record"]
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import re
-import secrets
 from pathlib import Path
 
 import numpy as np
@@ -278,26 +277,20 @@ def finish_mesh(V, F, *, path=None, vertex_lines=None, face_lines=None, what_ver
     return V, F
 
 
-def _same_file(a: Path, b: Path) -> bool:
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return a.resolve() == b.resolve()
-
-
 def atomic_write(path, write, *, force: bool = False, protect=()) -> Path:
-    """Write a file atomically: into a temporary file in the same folder, then rename it into place.
+    """Write a file atomically, through meshmark's one writer (:func:`meshmark.flow.files.write_file`).
 
     Parameters
     ----------
     path : str or Path
-        Destination.
+        Destination; its folder must exist.
     write : callable
         ``write(binary_file_object)`` producing the content.
     force : bool
         Allow replacing an existing file.
     protect : iterable of str or Path
-        Files that are never overwritten, even with ``force=True`` (the inputs of a run).
+        Files that are never overwritten, even with ``force=True`` (the inputs of a run; the running
+        pipeline's registered inputs are refused as well).
 
     Returns
     -------
@@ -311,55 +304,6 @@ def atomic_write(path, write, *, force: bool = False, protect=()) -> Path:
     FileNotFoundError
         When the destination folder does not exist.
     """
-    path = Path(path)
-    for p in protect:
-        if p is not None and path.exists() and _same_file(path, Path(p)):
-            raise FileExistsError(
-                f"refusing to overwrite {str(path)!r}: it is an input of this run (protected even with force)"
-            )
-    if path.is_dir():
-        raise FileExistsError(f"refusing to write {str(path)!r}: it is a directory")
-    if path.exists() and not force:
-        raise _exists(path)
-    folder = path.parent
-    if not folder.is_dir():
-        raise FileNotFoundError(f"cannot write {str(path)!r}: folder {str(folder)!r} does not exist")
-    fd, tmp = _create_temporary(folder, path.name)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-        if force:
-            os.replace(tmp, path)
-        else:
-            try:
-                os.link(tmp, path)  # fails if path appeared meanwhile: never clobbers
-            except FileExistsError:
-                raise _exists(path) from None
-            except OSError:  # filesystem without hard links
-                if path.exists():
-                    raise _exists(path) from None
-                os.replace(tmp, path)
-            else:
-                os.unlink(tmp)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    from meshmark.flow.files import write_file
 
-
-def _exists(path: Path) -> FileExistsError:
-    return FileExistsError(
-        f"refusing to overwrite existing file {str(path)!r}; pass force=True (meshmark run --force) to replace it"
-    )
-
-
-def _create_temporary(folder: Path, name: str):
-    """A new hidden file beside the destination, mode 0666 minus the umask (as a plain ``open`` gives)."""
-    for _ in range(100):
-        tmp = str(folder / f".{name}.{secrets.token_hex(6)}.tmp")
-        try:
-            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666), tmp
-        except FileExistsError:
-            continue
-    raise FileExistsError(f"could not create a temporary file in {str(folder)!r}")  # pragma: no cover
+    return write_file(path, write, force=force, inputs=tuple(protect))

@@ -6,9 +6,11 @@ import os
 from collections.abc import Iterable
 from pathlib import Path
 
+from meshmark.flow.files import write_file
+from meshmark.plugins.report.layouts import paper_tables
 from meshmark.plugins.report.paper import attack_legend, paper_reference_tables, published_comparison
 from meshmark.plugins.report.rows import is_number
-from meshmark.plugins.report.tables import Table, format_value, paper_tables
+from meshmark.plugins.report.tables import Table, format_value
 
 __all__ = ["write_report", "timing_summary"]
 
@@ -78,7 +80,7 @@ def write_report(
     extra_sections : dict or list of (heading, markdown), optional
         Appended as ``## heading`` sections.
     tables : list of Table, optional
-        Defaults to :func:`~plugins.report.tables.paper_tables` of the rows.
+        Defaults to :func:`~meshmark.plugins.report.layouts.paper_tables` of the rows.
     files : list of path, optional
         Other outputs to list (JSON lines, CSV).
     """
@@ -160,5 +162,5 @@ def write_report(
         out += ["## Files", ""] + [f"- [{rel(f)}]({rel(f)})" for f in files] + [""]
     path = run_dir / f"{name}.md"
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(out).rstrip() + "\n", encoding="utf-8")
+    write_file(path, "\n".join(out).rstrip() + "\n", force=True)  # the run's own report: rewritten
     return path

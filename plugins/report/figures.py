@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from meshmark.plugins.geometry import signed_volume
 from meshmark.plugins.report.rows import is_number
 from meshmark.plugins.report.tables import attack_label, format_value, pivot_table
 
@@ -23,23 +24,12 @@ def _figure(width: float, height: float):
 
 
 def _save(fig, path) -> Path:
-    """Write the PNG atomically (temporary file, then rename): an interrupted run leaves no half image."""
-    import os
-    import tempfile
+    """Write the PNG atomically (meshmark's one writer): an interrupted run leaves no half image."""
+    from meshmark.flow.files import write_file
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return write_file(path, lambda fh: fig.savefig(fh, format="png"), force=True)  # the run's own figures
 
 
 def _value_scale(values):
@@ -257,9 +247,7 @@ def displacement_figure(
     base_rgba = colormap(norm(face_value))
     cull = _closed_and_oriented(F, V.shape[0])
     if cull:
-        a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-        signed_volume = np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0
-        orient = 1.0 if signed_volume >= 0 else -1.0
+        orient = 1.0 if signed_volume(V, F) >= 0 else -1.0
 
     fig = _figure(4.2 * len(views) + 0.8, 4.4)
     axes = fig.subplots(1, len(views), squeeze=False)[0]

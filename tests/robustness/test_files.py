@@ -3,6 +3,7 @@ run folder of complete files that says what finished."""
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -15,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from meshmark.flow import StageContext, files
 from meshmark.plugins.io import read_mesh, write_mesh
 
 from tests.robustness.helpers import KEY, ROOT, assert_clean_error, cli, sphere
@@ -238,12 +240,13 @@ def _alive(pids: set[int]) -> list[int]:
 
 
 def test_record_write_failing_midway_leaves_nothing(tmp_path, monkeypatch):
+    import meshmark.flow.files as files
     import meshmark.plugins.watermark.record as R
 
     def broken_fsync(fd):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(R.os, "fsync", broken_fsync)
+    monkeypatch.setattr(files.os, "fsync", broken_fsync)
     with pytest.raises(OSError, match="No space"):
         R.write_record(tmp_path / "r.mmrec", {"a": 1}, {"x": np.arange(5)}, KEY)
     assert list(tmp_path.iterdir()) == []
@@ -277,3 +280,194 @@ def test_two_builtin_shapes_do_not_collide(tmp_path):
     assert len(set(items)) == 2, items
     sizes = sorted(len(read_mesh(f)[0]) for f in (tmp_path / "run").glob("*.ply"))
     assert sizes == [162, 642]
+
+
+# ------------------------------------------------------------------------- outputs checked first, pairs, inputs
+def _only(folder: Path, *names: str) -> None:
+    assert sorted(p.name for p in folder.iterdir()) == sorted(names)
+
+
+def test_embed_refuses_an_unknown_extension_before_writing_the_record(source, tmp_path):
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    proc = cli("embed", source, "-o", out_dir / "fresh.xyz", "--key", KEY, "--message", "hi")
+    assert_clean_error(proc, "fresh.xyz", ".ply", code=2)
+    _only(out_dir)
+
+
+def test_embed_refuses_a_missing_output_folder_before_writing_anything(source, tmp_path):
+    proc = cli("embed", source, "-o", tmp_path / "missing" / "o.ply", "--key", KEY, "--message", "hi")
+    assert_clean_error(proc, "missing", "does not exist", code=2)
+    from meshmark.plugins import api
+
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        api.embed(source, key=KEY, message="hi", output=tmp_path / "o.ply", record=tmp_path / "missing" / "o.mmrec")
+    _only(tmp_path, "in.ply")
+    with pytest.raises(ValueError, match="two outputs"):
+        api.embed(source, key=KEY, message="hi", output=tmp_path / "o.ply", record=tmp_path / "o.ply")
+    _only(tmp_path, "in.ply")
+
+
+@pytest.mark.skipif(hasattr(os, "geteuid") and os.geteuid() == 0,
+                    reason="root writes through file modes; tests/test_files_writer.py simulates the read-only case")
+def test_embed_refuses_a_read_only_target_before_writing_the_record(source, tmp_path):
+    out = tmp_path / "o.ply"
+    out.write_bytes(b"precious")
+    out.chmod(0o444)
+    assert_clean_error(cli("embed", source, "-o", out, "--key", KEY, "--message", "hi", "--force"), "read-only", code=2)
+    assert out.read_bytes() == b"precious" and not (tmp_path / "o.mmrec").exists()
+
+
+@pytest.fixture(scope="module")
+def marked_sphere():
+    from meshmark.plugins import api
+
+    return api.embed(sphere(3), key=KEY, message="hi")
+
+
+def test_mesh_and_record_are_written_as_a_pair_both_or_neither(marked_sphere, tmp_path):
+    from meshmark.plugins.watermark.stages import write_record
+
+    ctx = StageContext(node="record", run_dir=tmp_path)
+    broken = dataclasses.replace(marked_sphere, mesh=marked_sphere.mesh.replace(V=marked_sphere.mesh.V * 1e39))
+    with pytest.raises(ValueError, match="float32"):  # the STL writer fails half-way: no record either
+        write_record(broken, path="r.mmrec", mesh_path="m.stl", key=KEY, context=ctx)
+    _only(tmp_path)
+    (tmp_path / "r.mmrec").write_bytes(b"old")
+    with pytest.raises(FileExistsError, match="r.mmrec"):  # the record may not be replaced: no mesh either
+        write_record(marked_sphere, path="r.mmrec", mesh_path="m.ply", key=KEY, context=ctx)
+    _only(tmp_path, "r.mmrec")
+    with pytest.raises(ValueError, match="unknown extension"):
+        write_record(marked_sphere, path="s.mmrec", mesh_path="m.xyz", key=KEY, context=ctx)
+    _only(tmp_path, "r.mmrec")
+    out = write_record(marked_sphere, path="s.mmrec", mesh_path="sub/m.ply", key=KEY, context=ctx)
+    assert out.report["record"] == str(tmp_path / "s.mmrec") and out.report["output"] == str(tmp_path / "sub" / "m.ply")
+    assert np.array_equal(read_mesh(tmp_path / "sub" / "m.ply")[0], marked_sphere.mesh.V)
+    _no_temporaries(tmp_path)
+
+
+def _pipeline(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "p.yaml"
+    p.write_text(text)
+    return p
+
+
+def _run(pipeline: Path, out: Path, *, force: bool = False) -> list[str]:
+    """Run in this process; the errors of the failed stages."""
+    from meshmark.flow.execute import run_pipeline
+
+    result, _ = run_pipeline(pipeline, out=out, force=force)
+    return [f.error for f in result.failures if not f.upstream]
+
+
+@pytest.mark.parametrize("executor", ["local", pytest.param("dask", marks=pytest.mark.slow)])
+def test_io_write_never_overwrites_a_later_input_of_the_run_even_with_force(tmp_path, executor):
+    if executor == "dask":
+        pytest.importorskip("distributed")
+    run = tmp_path / "run"
+    run.mkdir()
+    for name, level in (("a", 2), ("b", 1)):  # different meshes: item a writing b.ply would change it
+        write_mesh(run / f"{name}.ply", *sphere(level))
+    before = _digest(run / "b.ply")
+    p = _pipeline(tmp_path, "pipeline: two\nnodes:\n"
+                            f"  source: {{stage: io.read, params: {{paths: ['{run}/a.ply', '{run}/b.ply']}}}}\n"
+                            "  write: {stage: io.write, inputs: {mesh: source}, params: {path: 'b.ply'}}\n")
+    if executor == "dask":  # workers know the inputs the source registered
+        assert_clean_error(cli("run", p, "--out", run, "--force", "--executor", "dask", "--workers", "1"),
+                           "input of this run")
+    else:
+        errors = _run(p, run, force=True)
+        assert len(errors) == 2 and all("input of this run" in e for e in errors), errors
+    assert _digest(run / "b.ply") == before
+    _no_temporaries(run)
+
+
+def test_compress_write_obeys_force_and_never_replaces_its_input(tmp_path):
+    from meshmark.plugins.compress.mmz import compress_mesh
+
+    run = tmp_path / "run"
+    run.mkdir()
+    V, F = sphere(2)
+    (run / "in.mmz").write_bytes(compress_mesh(V, F, face_ratio=1.0)[0])
+    before = _digest(run / "in.mmz")
+    p = _pipeline(tmp_path, "pipeline: c\nnodes:\n"
+                            f"  source: {{stage: io.read, params: {{paths: ['{run}/in.mmz']}}}}\n"
+                            "  write: {stage: compress.write, inputs: {mesh: source}}\n")
+    for force in (False, True):
+        errors = _run(p, run, force=force)
+        assert len(errors) == 1 and "input of this run" in errors[0], errors
+        assert _digest(run / "in.mmz") == before
+    q = _pipeline(tmp_path, "pipeline: c\nnodes:\n"
+                            "  source: {stage: io.synthetic, params: {level: 2}}\n"
+                            "  write: {stage: compress.write, inputs: {mesh: source}}\n")
+    (run / "synthetic.mmz").write_bytes(b"old")
+    errors = _run(q, run)
+    assert len(errors) == 1 and "exists" in errors[0] and "--force" in errors[0], errors
+    assert (run / "synthetic.mmz").read_bytes() == b"old"
+    assert _run(q, run, force=True) == []
+    assert (run / "synthetic.mmz").read_bytes()[:4] != b"old"
+    _no_temporaries(run)
+
+
+def test_compress_and_decompress_files_get_the_common_mode_and_spare_their_input(source, tmp_path):
+    old = os.umask(0o022)
+    try:
+        out = tmp_path / "o.mmz"
+        assert cli("compress", source, "-o", out).returncode == 0
+        assert (out.stat().st_mode & 0o777) == 0o644
+        from meshmark.plugins.compress.mmz import compress_file, decompress_file
+
+        before, original = _digest(out), _digest(source)
+        with pytest.raises(FileExistsError, match="input"):
+            decompress_file(out, out, force=True)
+        with pytest.raises(FileExistsError, match="input"):
+            compress_file(source, source, force=True)
+        assert _digest(out) == before and _digest(source) == original
+        decompress_file(out, tmp_path / "back.ply")
+        assert (tmp_path / "back.ply").stat().st_mode & 0o777 == 0o644
+    finally:
+        os.umask(old)
+
+
+def test_a_killed_run_is_marked_interrupted_by_the_next_run_in_its_folder(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "meshmark.flow.cli", "run", "embed", "--set", "input=synthetic:6",
+                             "--set", f"key={KEY}", "--out", str(out), "-q"], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while not (out / "manifest.json").exists() and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run finished before it could be killed"
+        # a temporary file as the writer leaves it when killed between writing and renaming
+        stale = out / f".synthetic-marked.ply.mm{files.HOST_TAG}-{proc.pid}-0123abcd.tmp"
+        stale.write_bytes(b"half")
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert json.loads((out / "manifest.json").read_text())["status"] == "running"
+    p = _pipeline(tmp_path, "pipeline: tiny\nnodes:\n  source: {stage: io.synthetic, params: {level: 2}}\n"
+                            "  write: {stage: io.write, inputs: {mesh: source}}\n")
+    assert cli("run", p, "--out", out).returncode == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["status"] == "ok"
+    assert manifest["previous_run"]["status"] == "interrupted" and manifest["previous_run"]["pipeline"] == "embed"
+    assert manifest["previous_run"]["stale_temporaries_removed"] >= 1
+    assert json.loads((out / "previous-manifest.json").read_text())["status"] == "interrupted"
+    assert not stale.exists()
+
+
+def test_embed_removes_the_temporaries_a_killed_embed_left_beside_its_outputs(source, tmp_path):
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    stale = out_dir / f".o.mmrec.mm{files.HOST_TAG}-{dead.pid}-0123abcd.tmp"
+    other = out_dir / f".other.ply.mm{files.HOST_TAG}-{dead.pid}-0123abcd.tmp"  # not one of this embed's outputs
+    for p in (stale, other):
+        p.write_bytes(b"half")
+    assert cli("embed", source, "-o", out_dir / "o.ply", "--key", KEY, "--message", "hi").returncode == 0
+    _only(out_dir, "o.ply", "o.mmrec", other.name)
