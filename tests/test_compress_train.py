@@ -10,7 +10,8 @@ from meshmark.plugins.compress.train import synthetic_shapes, train_compressor
 
 
 def test_synthetic_corpus_is_deterministic_and_closed():
-    from meshmark.plugins.compress.decimate import topology_report
+    from meshmark.plugins.compress.decimate import closed_manifold
+    from meshmark.plugins.prepare.topology import topology_report
 
     a = synthetic_shapes(seed=1, n_shapes=4, subdivisions=2)
     b = synthetic_shapes(seed=1, n_shapes=4, subdivisions=2)
@@ -19,7 +20,7 @@ def test_synthetic_corpus_is_deterministic_and_closed():
     assert all(np.array_equal(x[1], y[1]) for x, y in zip(a, b))
     assert not np.allclose(a[0][1], c[0][1])
     for _, V, F in a:
-        assert topology_report(F, len(V))["closed_manifold"]
+        assert closed_manifold(topology_report(V, F))
 
 
 @pytest.mark.parametrize("kwargs, match", [({"epochs": 0}, "epochs"), ({"epochs": 1001}, "epochs"),
@@ -58,9 +59,9 @@ def test_tiny_training_is_deterministic_and_exports_matching_onnx(tmp_path):
 
 def test_training_on_mesh_files(tmp_path, octahedron):
     pytest.importorskip("torch", reason="torch not installed (the 'train' extra)")
-    from meshmark.plugins.compress.train import _icosphere
+    from meshmark.plugins.geometry import icosphere
 
-    V, F = _icosphere(2)
+    V, F = icosphere(2)
     path = tmp_path / "ball.obj"
     path.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in V) + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in F))
     card = train_compressor(tmp_path / "out", corpus=[path], epochs=5, hidden=4)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from meshmark.plugins import geometry
+from meshmark.plugins.geometry import signed_spherical_triangle_areas
 from meshmark.plugins.parameterize import (
     TopologyError,
     check_sphere_topology,
@@ -13,29 +15,13 @@ from meshmark.plugins.parameterize import (
     progressive_sphere,
     radial_sphere,
 )
-from meshmark.plugins.parameterize.diagnostics import count_flipped, spherical_triangle_areas
+from meshmark.plugins.parameterize.diagnostics import count_flipped
 from meshmark.plugins.parameterize.moebius import align_rotation, moebius_boost, weighted_centroid
 
 
 def icosphere(levels: int = 2):
     """Icosahedron refined by 1:4 subdivision with projection to the unit sphere (outward)."""
-    t = (1 + 5 ** 0.5) / 2
-    V = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t], [0, -1, -t],
-                  [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], dtype=float)
-    F = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
-                  [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
-                  [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]], dtype=np.int64)
-    V /= np.linalg.norm(V, axis=1, keepdims=True)
-    for _ in range(levels):
-        E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
-        uniq, inv = np.unique(E, axis=0, return_inverse=True)
-        mid = V[uniq].mean(axis=1)
-        mid /= np.linalg.norm(mid, axis=1, keepdims=True)
-        m = len(F)
-        a, b, c = (len(V) + inv.ravel()[k * m:(k + 1) * m] for k in range(3))
-        V = np.vstack([V, mid])
-        F = np.vstack([np.c_[F[:, 0], a, c], np.c_[a, F[:, 1], b], np.c_[c, b, F[:, 2]], np.c_[a, b, c]])
-    return V, F
+    return geometry.icosphere(levels)
 
 
 def torus(n=24, m=12):
@@ -56,7 +42,7 @@ def test_icosphere_is_outward_and_closed():
     assert len(V) == 162 and len(F) == 320
     check_sphere_topology(V, F)
     assert count_flipped(V, F) == 0
-    assert np.isclose(spherical_triangle_areas(V, F).sum(), 4 * np.pi)
+    assert np.isclose(signed_spherical_triangle_areas(V, F).sum(), 4 * np.pi)
 
 
 @pytest.mark.parametrize("method", [conformal_sphere, progressive_sphere])
@@ -171,7 +157,8 @@ def _jittered_icosphere(levels=3, scale=0.01, seed=0):
 
 
 def test_mean_value_weights_reproduce_a_valid_map():
-    from meshmark.plugins.parameterize.conformal import mean_value_weights, uniform_adjacency
+    from meshmark.plugins.geometry import uniform_adjacency
+    from meshmark.plugins.parameterize.multiresolution import mean_value_weights
 
     _, F, S = _jittered_icosphere()
     assert count_flipped(S, F) == 0
@@ -192,7 +179,8 @@ def test_mean_value_weights_reproduce_a_valid_map():
 
 
 def test_half_edge_slots_match_the_generic_path():
-    from meshmark.plugins.parameterize.conformal import half_edge_slots, mean_value_weights, uniform_adjacency
+    from meshmark.plugins.geometry import uniform_adjacency
+    from meshmark.plugins.parameterize.multiresolution import half_edge_slots, mean_value_weights
 
     _, F, S = _jittered_icosphere(2)
     slots = half_edge_slots(F, len(S))
@@ -207,7 +195,7 @@ def test_half_edge_slots_match_the_generic_path():
 
 def test_voronoi_mass_matches_libigl():
     import igl
-    from meshmark.plugins.parameterize.conformal import voronoi_mass
+    from meshmark.plugins.parameterize.curvature_flow import voronoi_mass
 
     V, F = icosphere(3)
     rng = np.random.default_rng(1)
@@ -219,7 +207,7 @@ def test_voronoi_mass_matches_libigl():
 
 
 def test_mean_value_untangle_repairs_a_fold_locally():
-    from meshmark.plugins.parameterize.conformal import spherical_untangle
+    from meshmark.plugins.parameterize.multiresolution import spherical_untangle
 
     V, F = icosphere(3)
     S0 = moebius_boost(V, np.array([0.0, 0.0, 0.6]))  # a valid map with a strong density gradient
@@ -238,7 +226,7 @@ def test_mean_value_untangle_repairs_a_fold_locally():
 
 def test_reweighted_tutte_starts_in_equilibrium_from_mean_value_weights():
     from meshmark.plugins.parameterize import reweighted_tutte
-    from meshmark.plugins.parameterize.conformal import mean_value_weights
+    from meshmark.plugins.parameterize.multiresolution import mean_value_weights
 
     V, F = icosphere(3)
     S0 = moebius_boost(V, np.array([0.0, 0.0, 0.6]))
@@ -250,3 +238,25 @@ def test_reweighted_tutte_starts_in_equilibrium_from_mean_value_weights():
     assert np.abs(kept - S0).max() < 0.4 * np.abs(uniform - S0).max()
     with pytest.raises(ValueError, match="initial_weights must be"):
         reweighted_tutte(S0, F, V, initial_weights=mean_value_weights(S0[:-2], F[:10]))
+
+
+def test_cmcf_is_the_progressive_hierarchy_on_a_curvature_flow_base():
+    """The cmcf map *is* the coarse-to-fine machinery with a CMCF base embedding (one code path)."""
+    V, F = geometry.icosphere(3)
+    V = V * (1.0 + 0.3 * V[:, [0]] ** 2)
+    S = conformal_sphere(V, F, coarse_vertices=100, steps=4, time_step=2.0)
+    T = progressive_sphere(V, F, base_vertices=100, base_method="cmcf", cmcf_steps=4, cmcf_time_step=2.0)
+    assert np.array_equal(S, T) and count_flipped(S, F) == 0
+
+
+def test_voronoi_mass_of_a_degenerate_triangle_is_finite_and_silent():
+    import warnings
+
+    from meshmark.plugins.parameterize.curvature_flow import voronoi_mass
+
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 0]], dtype=float)  # vertex 3 repeats vertex 0
+    F = np.array([[0, 1, 2], [0, 3, 1]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        mass = voronoi_mass(V, F)
+    np.testing.assert_allclose(mass, [0.25, 0.125, 0.125, 0.0])

@@ -118,7 +118,7 @@ def test_scale_preserving_untangle_keeps_density():
     """``length_power=2`` repairs the scattered folds of a prolonged map without spreading its
     compressed regions (uniform local Tutte relaxation does)."""
     from meshmark.plugins.parameterize import conformal_sphere, parameterization_diagnostics
-    from meshmark.plugins.parameterize.conformal import (
+    from meshmark.plugins.parameterize.multiresolution import (
         decimate_for_hierarchy,
         normalize_surface,
         outward_faces,

@@ -6,6 +6,7 @@ import pickle
 
 import numpy as np
 import pytest
+from meshmark.plugins.geometry import vertex_normals
 from meshmark.plugins.mesh import bounding_box_diagonal
 from meshmark.plugins.sample import (
     SampledSignal,
@@ -13,7 +14,6 @@ from meshmark.plugins.sample import (
     resample_mesh,
     sample_surface,
     signal_to_vertices,
-    vertex_normals,
 )
 from meshmark.plugins.sphere import subdivided_sphere
 from scipy.spatial import ConvexHull

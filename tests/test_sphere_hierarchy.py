@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from meshmark.plugins.geometry import spherical_triangle_areas
 from meshmark.plugins.sample.locate import locate_on_sphere
 from meshmark.plugins.sphere import (
     BASES,
@@ -11,7 +12,6 @@ from meshmark.plugins.sphere import (
     base_polyhedron,
     locate_in_hierarchy,
     sample_count,
-    spherical_triangle_areas,
     subdivided_sphere,
     vertex_dual_areas,
 )

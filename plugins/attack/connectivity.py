@@ -4,6 +4,7 @@ cropping."""
 from __future__ import annotations
 
 import numpy as np
+from meshmark.plugins.geometry import triangle_areas as face_areas
 from meshmark.plugins.mesh import as_mesh_arrays
 
 __all__ = [
@@ -16,11 +17,6 @@ __all__ = [
     "remove_unreferenced",
     "face_areas",
 ]
-
-
-def face_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Triangle areas ``(m,)``."""
-    return 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
 
 
 def remove_unreferenced(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

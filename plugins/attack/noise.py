@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from meshmark.plugins.geometry import uniform_adjacency
 from meshmark.plugins.mesh import as_mesh_arrays
 
 __all__ = ["uniform_noise", "laplacian_smooth", "quantize", "uniform_adjacency"]
@@ -33,18 +34,6 @@ def uniform_noise(V, F, intensity: float, seed: int = 0) -> tuple[np.ndarray, np
     amplitude = intensity * float(np.linalg.norm(V - V.mean(axis=0), axis=1).mean())
     rng = np.random.default_rng(seed)
     return V + rng.uniform(-amplitude, amplitude, size=V.shape), F.copy()
-
-
-def uniform_adjacency(F: np.ndarray, n_vertices: int) -> sp.csr_matrix:
-    """Symmetric 0/1 vertex adjacency ``(n, n)`` of the edges of ``F``."""
-    F = np.asarray(F, dtype=np.int64)
-    i = F[:, [0, 1, 2]].reshape(-1)
-    j = F[:, [1, 2, 0]].reshape(-1)
-    A = sp.coo_matrix(
-        (np.ones(2 * len(i)), (np.r_[i, j], np.r_[j, i])), shape=(n_vertices, n_vertices)
-    ).tocsr()
-    A.data[:] = 1.0
-    return A
 
 
 def laplacian_smooth(V, F, iterations: int = 10, lambda_: float = 0.1) -> tuple[np.ndarray, np.ndarray]:

@@ -8,7 +8,7 @@
 Pipeline stages live in :mod:`meshmark.plugins.compress.stages`.
 """
 
-from meshmark.plugins.compress.decimate import DecimationError, decimate_mesh, topology_report
+from meshmark.plugins.compress.decimate import DecimationError, closed_manifold, decimate_mesh
 from meshmark.plugins.compress.mlff import DEFAULT_MODEL, MLFFModel, ModelError, load_model
 from meshmark.plugins.compress.mmz import (
     CompressedFileError,
@@ -22,6 +22,7 @@ from meshmark.plugins.compress.mmz import (
 
 __all__ = [
     "CompressedFileError",
+    "closed_manifold",
     "DecimationError",
     "DEFAULT_MODEL",
     "MLFFModel",
@@ -33,7 +34,6 @@ __all__ = [
     "decompress_mesh",
     "load_model",
     "read_header",
-    "topology_report",
     "train_compressor",
     "vertex_errors",
 ]

@@ -39,14 +39,13 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
+from meshmark.plugins.geometry import unique_edges
+from meshmark.plugins.prepare.topology import topology_report
 
 __all__ = [
     "DecimationError",
     "decimate_mesh",
-    "unique_edges",
-    "topology_report",
+    "closed_manifold",
     "boundary_vertices",
 ]
 
@@ -57,128 +56,30 @@ class DecimationError(ValueError):
     """The decimator could not reach a valid result (bad parameters or broken topology)."""
 
 
-def unique_edges(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Undirected edges of a triangle list and how many faces use each.
-
-    Parameters
-    ----------
-    F : (m, 3) int
-
-    Returns
-    -------
-    edges : (e, 2) int64
-        Sorted vertex pairs, lexicographically ordered.
-    counts : (e,) int64
-        Faces incident to each edge.
-    """
-    F = np.asarray(F, dtype=np.int64)
-    if F.size == 0:
-        return np.zeros((0, 2), np.int64), np.zeros(0, np.int64)
-    half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    half.sort(axis=1)
-    n = np.int64(F.max()) + 1
-    keys, counts = np.unique(half[:, 0] * n + half[:, 1], return_counts=True)
-    edges = np.stack([keys // n, keys % n], axis=1)
-    return edges, counts
-
-
-def _n_unique_rows(A: np.ndarray) -> int:
-    """Number of distinct rows of a small-int array (1-D keys when they fit in int64)."""
-    if A.size == 0:
-        return 0
-    n = int(A.max()) + 1
-    if n ** A.shape[1] < 2**62:
-        key = np.zeros(A.shape[0], np.int64)
-        for j in range(A.shape[1]):
-            key = key * n + A[:, j]
-        return int(np.unique(key).size)
-    return int(np.unique(A, axis=0).shape[0])
-
-
 def boundary_vertices(F: np.ndarray) -> np.ndarray:
-    """Indices of vertices on an open boundary (on an edge used by exactly one face)."""
-    edges, counts = unique_edges(F)
+    """Indices of vertices on an open boundary (on an edge used by exactly one face), ``(k,) int64``."""
+    if len(F) == 0:
+        return np.zeros(0, np.int64)
+    edges, counts = unique_edges(F, return_counts=True)
     return np.unique(edges[counts == 1])
 
 
-def _vertex_fans(F: np.ndarray, n_vertices: int) -> int:
-    """Number of face fans around the referenced vertices (equal to their count when vertex-manifold)."""
-    m = F.shape[0]
-    if m == 0:
-        return 0
-    # corner id c = 3 * face + slot; corners of the same vertex are joined across every shared edge
-    half_a = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
-    half_b = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
-    face = np.tile(np.arange(m), 3)
-    slot_a = np.repeat(np.arange(3), m)
-    slot_b = (slot_a + 1) % 3
-    lo = np.minimum(half_a, half_b)
-    hi = np.maximum(half_a, half_b)
-    key = lo * np.int64(n_vertices) + hi
-    order = np.argsort(key, kind="stable")
-    key_s = key[order]
-    same = key_s[1:] == key_s[:-1]
-    i = order[:-1][same]
-    j = order[1:][same]
-    # corner of vertex a in face of i equals the corner of vertex a in face of j (a may sit at slot_a or slot_b)
-    def corner(idx, vertex):
-        s = np.where(half_a[idx] == vertex, slot_a[idx], slot_b[idx])
-        return 3 * face[idx] + s
-
-    rows = np.concatenate([corner(i, lo[i]), corner(i, hi[i])])
-    cols = np.concatenate([corner(j, lo[i]), corner(j, hi[i])])
-    graph = sp.coo_matrix((np.ones(rows.size, np.int8), (rows, cols)), shape=(3 * m, 3 * m))
-    n_comp, _ = connected_components(graph, directed=False)
-    return int(n_comp)
-
-
-def topology_report(F: np.ndarray, n_vertices: int | None = None) -> dict:
-    """Facts that decide whether a triangle list is a closed, oriented 2-manifold.
+def closed_manifold(report: dict) -> bool:
+    """Whether a :func:`~meshmark.plugins.prepare.topology.topology_report` describes a closed,
+    consistently oriented 2-manifold without duplicate or degenerate faces (what decimation keeps).
 
     Parameters
     ----------
-    F : (m, 3) int
-    n_vertices : int, optional
-        Length of the vertex array (defaults to ``F.max() + 1``).
+    report : dict
+        ``topology_report(V, F)``.
 
     Returns
     -------
-    dict
-        ``faces, edges, referenced_vertices, boundary_edges, nonmanifold_edges, duplicate_faces,
-        degenerate_faces, misoriented_edges, nonmanifold_vertices, euler_characteristic, closed_manifold``.
+    bool
     """
-    F = np.asarray(F, dtype=np.int64)
-    n = int(n_vertices if n_vertices is not None else (F.max() + 1 if F.size else 0))
-    edges, counts = unique_edges(F)
-    srt = np.sort(F, axis=1)
-    degenerate = int(((srt[:, 0] == srt[:, 1]) | (srt[:, 1] == srt[:, 2])).sum())
-    n_unique_faces = _n_unique_rows(srt)
-    directed = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    n_directed_unique = _n_unique_rows(directed)
-    referenced = int(np.unique(F).size)
-    fans = _vertex_fans(F, max(n, 1)) if degenerate == 0 else -1
-    rep = {
-        "faces": int(F.shape[0]),
-        "edges": int(edges.shape[0]),
-        "referenced_vertices": referenced,
-        "boundary_edges": int((counts == 1).sum()),
-        "nonmanifold_edges": int((counts > 2).sum()),
-        "duplicate_faces": int(F.shape[0] - n_unique_faces),
-        "degenerate_faces": degenerate,
-        "misoriented_edges": int(directed.shape[0] - n_directed_unique),
-        "nonmanifold_vertices": int(fans - referenced) if fans >= 0 else -1,
-        "euler_characteristic": int(referenced - edges.shape[0] + F.shape[0]),
-    }
-    rep["closed_manifold"] = bool(
-        F.shape[0] > 0
-        and rep["boundary_edges"] == 0
-        and rep["nonmanifold_edges"] == 0
-        and rep["duplicate_faces"] == 0
-        and rep["degenerate_faces"] == 0
-        and rep["misoriented_edges"] == 0
-        and rep["nonmanifold_vertices"] == 0
-    )
-    return rep
+    return bool(report["faces"] > 0 and report["closed"] and report["manifold"]
+                and report["consistently_oriented"] and report["duplicate_faces"] == 0
+                and report["degenerate_faces"] == 0)
 
 
 def _drop_back_to_back(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
@@ -275,7 +176,7 @@ def decimate_mesh(
     target = max(target, 4)
 
     t0 = time.perf_counter()
-    before = topology_report(F, V.shape[0])
+    before = topology_report(V, F)
     border = boundary_vertices(F)
     hull = _hull_vertices(V, F)
     tries = (aggressiveness,) if aggressiveness is not None else _AGGRESSIVENESS
@@ -298,12 +199,12 @@ def decimate_mesh(
             F2 = np.ascontiguousarray(F2, dtype=np.int64)
             V2, F2 = _compact(V2, F2)
         dropped = 0
-        after = topology_report(F2, V2.shape[0])
+        after = topology_report(V2, F2)
         if after["duplicate_faces"]:
             V2, F2, dropped = _drop_back_to_back(V2, F2)
-            after = topology_report(F2, V2.shape[0])
-        ok = (not before["closed_manifold"]) or (
-            after["closed_manifold"] and after["euler_characteristic"] == before["euler_characteristic"]
+            after = topology_report(V2, F2)
+        ok = (not closed_manifold(before)) or (
+            closed_manifold(after) and after["euler_characteristic"] == before["euler_characteristic"]
         )
         attempts.append({"aggressiveness": agg, "ok": ok, "dropped_back_to_back_faces": dropped})
         result = (V2, F2, collapses, after, dropped, agg)
@@ -312,7 +213,11 @@ def decimate_mesh(
     else:
         raise DecimationError(
             f"decimation to {target} faces broke the closed manifold for every aggressiveness tried "
-            f"{[a['aggressiveness'] for a in attempts]}: last result {after}"
+            f"{[a['aggressiveness'] for a in attempts]}: the last result has {after['boundary_loops']} boundary "
+            f"loops, {after['non_manifold_edges']} non-manifold edges, {after['non_manifold_vertices']} non-manifold "
+            f"vertices, {after['duplicate_faces']} duplicate and {after['degenerate_faces']} degenerate faces and Euler "
+            f"characteristic {after['euler_characteristic']} (input: {before['euler_characteristic']}); "
+            "decimate less (a larger face_ratio) or pass another aggressiveness"
         )
     V2, F2, collapses, after, dropped, agg = result
     elapsed = time.perf_counter() - t0
@@ -334,8 +239,8 @@ def decimate_mesh(
         "aggressiveness": float(agg),
         "attempts": attempts,
         "dropped_back_to_back_faces": dropped,
-        "input_closed_manifold": before["closed_manifold"],
-        "closed_manifold": after["closed_manifold"],
+        "input_closed_manifold": closed_manifold(before),
+        "closed_manifold": closed_manifold(after),
         "euler_before": before["euler_characteristic"],
         "euler_after": after["euler_characteristic"],
         "boundary_vertices": int(border.size),

@@ -39,6 +39,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from meshmark.plugins.geometry import icosphere
 
 __all__ = ["synthetic_shapes", "corpus_samples", "train_compressor", "TRAIN_RATIOS"]
 
@@ -46,33 +47,6 @@ TRAIN_RATIOS = (0.1, 0.2, 0.3, 0.5, 1.0)
 
 
 # ----------------------------------------------------------------------------------------- corpus
-def _icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
-    t = (1.0 + 5**0.5) / 2.0
-    V = np.array(
-        [[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t], [0, -1, -t], [0, 1, -t],
-         [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], dtype=float)
-    F = np.array(
-        [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2],
-         [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11],
-         [6, 2, 10], [8, 6, 7], [9, 8, 1]], dtype=np.int64)
-    V /= np.linalg.norm(V, axis=1, keepdims=True)
-    for _ in range(subdivisions):
-        m = F.shape[0]
-        e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-        e.sort(axis=1)
-        uniq, inv = np.unique(e, axis=0, return_inverse=True)
-        inv = inv.ravel()
-        mid = V[uniq].mean(axis=1)
-        mid /= np.linalg.norm(mid, axis=1, keepdims=True)
-        base = V.shape[0]
-        a, b, c = (base + inv[i * m:(i + 1) * m] for i in range(3))  # midpoints of edges 01, 12, 20
-        V = np.vstack([V, mid])
-        F = np.concatenate([
-            np.stack([F[:, 0], a, c], 1), np.stack([F[:, 1], b, a], 1),
-            np.stack([F[:, 2], c, b], 1), np.stack([a, b, c], 1)])
-    return V, F
-
-
 def synthetic_shapes(seed: int = 0, n_shapes: int = 24, subdivisions: int = 4) -> list[tuple[str, np.ndarray, np.ndarray]]:
     """Deterministic closed genus-0 training shapes.
 
@@ -88,7 +62,7 @@ def synthetic_shapes(seed: int = 0, n_shapes: int = 24, subdivisions: int = 4) -
     list of (name, V (n, 3) float64, F (m, 3) int64)
     """
     rng = np.random.default_rng(seed)
-    S, F = _icosphere(subdivisions)
+    S, F = icosphere(subdivisions)
     kinds = ("bumps", "superellipsoid", "twist", "bend")
     out = []
     for i in range(n_shapes):
@@ -280,6 +254,45 @@ def _export_one(torch, module, dummy, path: Path, in_name: str, out_name: str, o
             lg.setLevel(level)
 
 
+def _training_corpus(corpus, seed: int, n_shapes: int, subdivisions: int) -> tuple[list, dict]:
+    """The training shapes ``(name, V, F)`` and the card's description of the corpus."""
+    if isinstance(corpus, str):
+        if corpus != "synthetic":
+            raise ValueError(f"corpus must be 'synthetic' or a list of mesh paths, got {corpus!r}")
+        shapes = synthetic_shapes(seed, n_shapes=n_shapes, subdivisions=subdivisions)
+        return shapes, {"kind": "synthetic", "n_shapes": n_shapes, "subdivisions": subdivisions, "seed": seed}
+    paths = [Path(p) for p in corpus]
+    if not paths:
+        raise ValueError("corpus is an empty list of paths")
+    return [(p.stem, *_read_any(p)) for p in paths], {"kind": "files", "files": [p.name for p in paths]}
+
+
+def _model_card(name: str, hidden: int, net, files: dict, training: dict) -> dict:
+    """The model card: ONNX file names and SHA-256, the weights and the training facts."""
+    import hashlib
+
+    from meshmark.plugins.compress.mlff import CARD_FORMAT
+
+    return {
+        "format": CARD_FORMAT,
+        "version": 1,
+        "name": name,
+        "hidden": int(hidden),
+        "inputs": ["x", "y", "z", "face_ratio"],
+        "normalization": "per-axis bounding box to [-1, 1]",
+        "encoder": f"{name}.encoder.onnx",
+        "decoder": f"{name}.decoder.onnx",
+        "sha256": {role: hashlib.sha256(p.read_bytes()).hexdigest() for role, p in files.items()},
+        "weights": {
+            "W1": net[0].weight.detach().numpy().tolist(),
+            "b1": net[0].bias.detach().numpy().tolist(),
+            "W2": net[2].weight.detach().numpy().tolist(),
+            "b2": net[2].bias.detach().numpy().tolist(),
+        },
+        "training": training,
+    }
+
+
 def train_compressor(
     out_dir: str | Path,
     *,
@@ -341,24 +354,10 @@ def train_compressor(
         import torch
     except ImportError as exc:  # pragma: no cover - depends on the environment
         raise ImportError("training needs torch: pip install 'meshmark[train]' (torch==2.13.0, onnxscript, onnx)") from exc
-    import hashlib
-
-    from meshmark.plugins.compress.mlff import CARD_FORMAT
-
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
     name = name or f"mlff-h{hidden}"
-    if isinstance(corpus, str):
-        if corpus != "synthetic":
-            raise ValueError(f"corpus must be 'synthetic' or a list of mesh paths, got {corpus!r}")
-        shapes = synthetic_shapes(seed, n_shapes=n_shapes, subdivisions=subdivisions)
-        corpus_desc = {"kind": "synthetic", "n_shapes": n_shapes, "subdivisions": subdivisions, "seed": seed}
-    else:
-        paths = [Path(p) for p in corpus]
-        if not paths:
-            raise ValueError("corpus is an empty list of paths")
-        shapes = [(p.stem, *_read_any(p)) for p in paths]
-        corpus_desc = {"kind": "files", "files": [p.name for p in paths]}
+    shapes, corpus_desc = _training_corpus(corpus, seed, n_shapes, subdivisions)
     inputs, targets, facts = corpus_samples(shapes)
     t_corpus = time.perf_counter() - t0
 
@@ -387,55 +386,38 @@ def train_compressor(
     finally:
         torch.set_num_threads(prev_threads)
         torch.use_deterministic_algorithms(prev_det)
-    files = exported["paths"]
-    card = {
-        "format": CARD_FORMAT,
-        "version": 1,
-        "name": name,
-        "hidden": int(hidden),
-        "inputs": ["x", "y", "z", "face_ratio"],
-        "normalization": "per-axis bounding box to [-1, 1]",
-        "encoder": f"{name}.encoder.onnx",
-        "decoder": f"{name}.decoder.onnx",
-        "sha256": {role: hashlib.sha256(p.read_bytes()).hexdigest() for role, p in files.items()},
-        "weights": {
-            "W1": net[0].weight.detach().numpy().tolist(),
-            "b1": net[0].bias.detach().numpy().tolist(),
-            "W2": net[2].weight.detach().numpy().tolist(),
-            "b2": net[2].bias.detach().numpy().tolist(),
-        },
-        "training": {
-            "seed": seed,
-            "corpus": corpus_desc,
-            "face_ratios": list(TRAIN_RATIOS),
-            "samples": int(inputs.shape[0]),
-            "train_samples": int(tr.size),
-            "validation_samples": int(va.size),
-            "meshes": len(facts),
-            "algorithm": "full-batch gradient descent, adaptive learning rate (traingda: x1.05 / x0.7, "
-            "max_perf_inc 1.04), early stopping on validation MSE",
-            "initial_learning_rate": learning_rate,
-            "max_epochs": int(epochs),
-            "patience": patience,
-            **run,
-            "train_mse": train_mse,
-            "validation_mse": val_mse,
-            "corpus_time_s": round(t_corpus, 3),
-            "train_time_s": round(t_train, 3),
-            "total_time_s": round(time.perf_counter() - t0, 3),
-            "torch": torch.__version__,
-            "dtype": "float64 training, float32 export",
-            "onnx_exporter": exported["exporter"],
-            "opset": 18,
-        },
+    training = {
+        "seed": seed,
+        "corpus": corpus_desc,
+        "face_ratios": list(TRAIN_RATIOS),
+        "samples": int(inputs.shape[0]),
+        "train_samples": int(tr.size),
+        "validation_samples": int(va.size),
+        "meshes": len(facts),
+        "algorithm": "full-batch gradient descent, adaptive learning rate (traingda: x1.05 / x0.7, "
+        "max_perf_inc 1.04), early stopping on validation MSE",
+        "initial_learning_rate": learning_rate,
+        "max_epochs": int(epochs),
+        "patience": patience,
+        **run,
+        "train_mse": train_mse,
+        "validation_mse": val_mse,
+        "corpus_time_s": round(t_corpus, 3),
+        "train_time_s": round(t_train, 3),
+        "total_time_s": round(time.perf_counter() - t0, 3),
+        "torch": torch.__version__,
+        "dtype": "float64 training, float32 export",
+        "onnx_exporter": exported["exporter"],
+        "opset": 18,
     }
+    card = _model_card(name, hidden, net, exported["paths"], training)
     if export:
         (out_dir / f"{name}.json").write_text(json.dumps(card, indent=1) + "\n", encoding="utf-8")
     return card
 
 
 def main(argv=None) -> int:
-    """Reproduce the shipped models: ``python -m plugins.compress.train --out plugins/compress/models``."""
+    """Reproduce the shipped models: ``python -m meshmark.plugins.compress.train --out plugins/compress/models``."""
     import argparse
 
     ap = argparse.ArgumentParser(description="Train the MLFF compressor network and export it to ONNX.")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import igl
 import numpy as np
+from meshmark.plugins.geometry import triangle_areas
 from meshmark.plugins.mesh import as_mesh_arrays, bounding_box_diagonal
 from scipy.spatial import cKDTree
 
@@ -123,7 +124,7 @@ def sample_surface(V, F, samples: int, *, seed: int = 0) -> np.ndarray:
         return np.zeros((0, 3))
     rng = np.random.default_rng(seed)
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    area = triangle_areas(V, F)
     total = area.sum()
     if total > 0:
         cdf = np.cumsum(area)

@@ -17,7 +17,7 @@ Two methods:
   to 30) of a conformal horse; kept as an option.
 
 Both keep every face's orientation or leave the few folds to
-:func:`~.conformal.spherical_untangle`.
+:func:`~.multiresolution.spherical_untangle`.
 """
 
 from __future__ import annotations
@@ -25,40 +25,20 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
+from meshmark.plugins.geometry import triangle_areas, unique_edges
 
-from .diagnostics import corner_edges, cross_columns, orientation_signs
+from .diagnostics import orientation_signs
 
-__all__ = ["reweighted_tutte", "equalize_area", "vertex_log_density", "face_log_density", "unique_edges"]
-
-
-def _chordal_areas(S, F):
-    _, b, c = corner_edges(S, F)
-    x, y, z = cross_columns(b, c)
-    return 0.5 * np.sqrt(x * x + y * y + z * z)
+__all__ = ["reweighted_tutte", "equalize_area", "vertex_log_density", "face_log_density"]
 
 
 def _star_sum(F, n, values):
     return np.bincount(F.ravel(), weights=np.repeat(values, 3), minlength=n)[:n]
 
 
-def unique_edges(F: np.ndarray, n: int) -> np.ndarray:
-    """Unique undirected edges ``(i < j)`` in lexicographic order, shape ``(e, 2)`` int64.
-
-    Sort-based (a 1-D integer key, sorted once; ``np.unique`` hashes and is several times slower
-    on the full mesh)."""
-    F = np.asarray(F, dtype=np.int64)
-    a = np.r_[F[:, 0], F[:, 1], F[:, 2]]
-    b = np.r_[F[:, 1], F[:, 2], F[:, 0]]
-    key = np.minimum(a, b) * np.int64(n) + np.maximum(a, b)
-    key.sort()
-    if len(key):
-        key = key[np.r_[True, key[1:] != key[:-1]]]
-    return np.stack([key // n, key % n], axis=1)
-
-
 def face_log_density(S: np.ndarray, F: np.ndarray, surface_fraction: np.ndarray) -> np.ndarray:
     """``log(surface area fraction / chordal sphere area fraction)`` per face, ``(m,)``."""
-    s = _chordal_areas(S, F)
+    s = triangle_areas(S, F)
     s = s / s.sum()
     return np.log(np.maximum(surface_fraction, 1e-300) / np.maximum(s, 1e-300))
 
@@ -154,7 +134,7 @@ def equalize_area(
     S = np.array(S, dtype=float, copy=True)
     F = np.asarray(F, dtype=np.int64)
     n = len(S)
-    a = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    a = triangle_areas(V, F)
     a = a / a.sum()
     ei = np.r_[F[:, 0], F[:, 1], F[:, 2]]
     ej = np.r_[F[:, 1], F[:, 2], F[:, 0]]
@@ -171,7 +151,7 @@ def equalize_area(
         # Poisson: Laplace(phi) = g_src, i.e. (K + eps M) phi = -M g_src; rho v = grad phi
         phi = sla.splu((K + diffusion * M).tocsc()).solve(-(mass * g_src))
         g = _face_gradients(S, F, phi)
-        s = _chordal_areas(S, F)
+        s = triangle_areas(S, F)
         vel = np.zeros((n, 3))
         np.add.at(vel, F.ravel(), np.repeat(s[:, None] * g, 3, axis=0))
         vel = vel / np.maximum(_star_sum(F, n, s), 1e-300)[:, None]
@@ -222,7 +202,7 @@ def reweighted_tutte(
     accumulate, so the under-sampled protrusions keep expanding until their density matches; the
     transport is global on a coarse level (a few hundred to a few thousand vertices) and local on
     finer ones (few sweeps).
-    The result may contain a few folded triangles: run :func:`~.conformal.spherical_untangle`.
+    The result may contain a few folded triangles: run :func:`~.multiresolution.spherical_untangle`.
 
     Parameters
     ----------
@@ -251,7 +231,7 @@ def reweighted_tutte(
         pass them to avoid recomputing on every call).
     initial_weights : (n, n) scipy.sparse.csr_matrix, optional
         Start weights per directed edge (``w_ij`` may differ from ``w_ji``), e.g. the
-        :func:`~.conformal.mean_value_weights` of ``S``: then ``S`` is (nearly) in equilibrium
+        :func:`~.multiresolution.mean_value_weights` of ``S``: then ``S`` is (nearly) in equilibrium
         at the start, and the rounds only move it where the density is wrong. This is what a
         finer level of a hierarchy needs: the weights carried over from a coarser level
         (``vertex_log_weights``) do not match the finer discretization, so the first sweeps
@@ -269,7 +249,7 @@ def reweighted_tutte(
     S = np.array(S, dtype=float, copy=True)
     F = np.asarray(F, dtype=np.int64)
     n = len(S)
-    a = _chordal_areas(np.asarray(V, dtype=float), F)  # the surface areas (same formula)
+    a = triangle_areas(np.asarray(V, dtype=float), F)  # the surface areas (same formula)
     a = a / a.sum()
     if initial_weights is not None:
         W0 = sp.csr_matrix(initial_weights)
@@ -309,7 +289,7 @@ def reweighted_tutte(
     J = sp.csr_matrix((np.where(off_diagonal, 0.0, 0.5), mark.indices, mark.indptr), shape=(n, n))
     for k in range(outer):
         # = vertex_log_density(S, F, a), with the constant star sums of ``a`` computed once
-        s = _chordal_areas(S, F)
+        s = triangle_areas(S, F)
         lf = a * (log_a - np.log(np.maximum(s / s.sum(), 1e-300)))
         u = np.bincount(flat, weights=np.repeat(lf, 3), minlength=n)[:n] / a_star
         u -= u.mean()

@@ -13,13 +13,18 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from meshmark.plugins.geometry import (
+    signed_spherical_triangle_areas,
+    topology_counts,
+    triangle_areas,
+    triple_products,
+)
 from scipy.sparse.csgraph import connected_components
 
 __all__ = [
     "TopologyError",
     "check_sphere_topology",
     "mesh_topology",
-    "spherical_triangle_areas",
     "orientation_signs",
     "count_flipped",
     "face_densities",
@@ -68,57 +73,48 @@ def mesh_topology(V: np.ndarray, F: np.ndarray) -> dict:
     n = int(len(V))
     F = np.asarray(F, dtype=np.int64)
     m = len(F)
-    used = np.zeros(n, dtype=bool)
-    used[F.ravel()] = True
-    n_used = int(used.sum())
+    counts = topology_counts(F, n)
     degenerate = int(((F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 2] == F[:, 0])).sum())
     heads = F.ravel()
     tails = F[:, [1, 2, 0]].ravel()
-    und = np.sort(np.stack([heads, tails], 1), axis=1)
-    key = und[:, 0] * n + und[:, 1]
-    counts = _run_counts(key)
-    n_edges = len(counts)
-    boundary = int((counts == 1).sum())
-    nonmanifold_edges = int((counts > 2).sum())
     dkey = heads * n + tails
-    dcounts = _run_counts(dkey)
-    inconsistent = int((dcounts > 1).sum())
-    # vertex fans: corner (f, k) at vertex v = F[f, k]; the next corner around v is in the face across
-    # the half-edge v -> F[f, k+1]'s twin, i.e. the face holding half-edge F[f, k+1] -> v.
+    inconsistent = int((_run_counts(dkey) > 1).sum())
     nonmanifold_vertices = 0
-    if m and boundary == 0 and nonmanifold_edges == 0 and inconsistent == 0:
-        order = np.argsort(dkey)
-        sorted_keys = dkey[order]
-        twin_key = tails * n + heads
-        pos = np.searchsorted(sorted_keys, twin_key)
-        pos = np.clip(pos, 0, len(sorted_keys) - 1)
-        twin = order[pos]  # half-edge index = 3 f + k, from F[f,k] to F[f,k+1]
-        # half-edge h = (v -> w) in face f, corner of v is h itself. Its twin (w -> v) lies in face g
-        # as half-edge 3 g + j with F[g, j] = w; the corner of v in g is 3 g + (j + 1) % 3.
-        g, j = np.divmod(twin, 3)
-        nxt = 3 * g + (j + 1) % 3
-        graph = sp.coo_matrix((np.ones(3 * m), (np.arange(3 * m), nxt)), shape=(3 * m, 3 * m))
-        n_fans, _ = connected_components(graph, directed=True, connection="weak")
-        nonmanifold_vertices = int(n_fans - n_used)
-    if m:
-        adj = sp.coo_matrix((np.ones(len(heads)), (heads, tails)), shape=(n, n))
-        n_comp, labels = connected_components(adj, directed=False)
-        components = int((np.bincount(labels[used]) > 0).sum())
-    else:
-        components = 0
-    euler = int(n_used - n_edges + m)
-    genus = (2 * components - euler) / 2 if components else 0.0
+    if m and counts["boundary_edges"] == 0 and counts["non_manifold_edges"] == 0 and inconsistent == 0:
+        nonmanifold_vertices = _extra_fans(F, heads, tails, dkey, n, counts["vertices"])
+    components, euler = counts["components"], counts["euler_characteristic"]
     return {
-        "unreferenced": n - n_used,
+        "unreferenced": counts["unreferenced_vertices"],
         "degenerate_faces": degenerate,
-        "boundary_edges": boundary,
-        "nonmanifold_edges": nonmanifold_edges,
+        "boundary_edges": counts["boundary_edges"],
+        "nonmanifold_edges": counts["non_manifold_edges"],
         "inconsistent_edges": inconsistent,
         "nonmanifold_vertices": nonmanifold_vertices,
         "components": components,
         "euler": euler,
-        "genus": genus,
+        "genus": (2 * components - euler) / 2 if components else 0.0,
     }
+
+
+def _extra_fans(F, heads, tails, dkey, n: int, n_used: int) -> int:
+    """Fans beyond one per used vertex of a closed, consistently oriented, edge-manifold mesh
+    (half-edge keys ``dkey = heads * n + tails``)."""
+    m = len(F)
+    # vertex fans: corner (f, k) at vertex v = F[f, k]; the next corner around v is in the face across
+    # the half-edge v -> F[f, k+1]'s twin, i.e. the face holding half-edge F[f, k+1] -> v.
+    order = np.argsort(dkey)
+    sorted_keys = dkey[order]
+    twin_key = tails * n + heads
+    pos = np.searchsorted(sorted_keys, twin_key)
+    pos = np.clip(pos, 0, len(sorted_keys) - 1)
+    twin = order[pos]  # half-edge index = 3 f + k, from F[f,k] to F[f,k+1]
+    # half-edge h = (v -> w) in face f, corner of v is h itself. Its twin (w -> v) lies in face g
+    # as half-edge 3 g + j with F[g, j] = w; the corner of v in g is 3 g + (j + 1) % 3.
+    g, j = np.divmod(twin, 3)
+    nxt = 3 * g + (j + 1) % 3
+    graph = sp.coo_matrix((np.ones(3 * m), (np.arange(3 * m), nxt)), shape=(3 * m, 3 * m))
+    n_fans, _ = connected_components(graph, directed=True, connection="weak")
+    return int(n_fans - n_used)
 
 
 def check_sphere_topology(V: np.ndarray, F: np.ndarray) -> dict:
@@ -162,50 +158,13 @@ def check_sphere_topology(V: np.ndarray, F: np.ndarray) -> dict:
     return t
 
 
-def corner_edges(X: np.ndarray, F: np.ndarray):
-    """Corner 0 of every face and the two edge vectors leaving it, as coordinate columns:
-    ``(ax, ay, az), (bx, by, bz), (cx, cy, cz)`` with ``b = X[F[:, 1]] - X[F[:, 0]]`` and
-    ``c = X[F[:, 2]] - X[F[:, 0]]``, each ``(m,)``.
-
-    Gathers of 1-D columns are several times faster than gathering rows of an ``(n, 3)`` array
-    (horse, 97k faces: 2 ms instead of 5-11 ms for a determinant or an area), and these run tens
-    of times per level."""
-    x, y, z = np.ascontiguousarray(np.asarray(X, dtype=float).T)
-    i, j, k = np.ascontiguousarray(np.asarray(F).T)
-    ax, ay, az = x[i], y[i], z[i]
-    return (ax, ay, az), (x[j] - ax, y[j] - ay, z[j] - az), (x[k] - ax, y[k] - ay, z[k] - az)
-
-
-def cross_columns(b, c):
-    """Cross product of two vectors given as coordinate columns (see :func:`corner_edges`)."""
-    return b[1] * c[2] - b[2] * c[1], b[2] * c[0] - b[0] * c[2], b[0] * c[1] - b[1] * c[0]
-
-
 def orientation_signs(S: np.ndarray, F: np.ndarray) -> np.ndarray:
     """``det[S_a, S_b, S_c]`` per face, shape ``(m,)`` (positive for an outward-oriented map).
 
-    Evaluated as ``S_a . ((S_b - S_a) x (S_c - S_a))`` (equal in exact arithmetic): the edge
-    differences keep the sign right for tiny triangles, where ``S_a . (S_b x S_c)`` cancels.
+    :func:`meshmark.plugins.geometry.triple_products` of the map: evaluated with edge
+    differences, so the sign stays right for tiny triangles.
     """
-    a, b, c = corner_edges(S, F)
-    # the cross product written out (np.cross allocates several temporaries per call; this is
-    # called tens of times per level on the full mesh)
-    out = a[0] * (b[1] * c[2] - b[2] * c[1])
-    out += a[1] * (b[2] * c[0] - b[0] * c[2])
-    out += a[2] * (b[0] * c[1] - b[1] * c[0])
-    return out
-
-
-def spherical_triangle_areas(S: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Signed areas (solid angles) of the spherical triangles, shape ``(m,)``.
-
-    Van Oosterom-Strackee: ``tan(E / 2) = det[a, b, c] / (1 + a.b + b.c + c.a)`` for unit vectors.
-    """
-    S = S / np.linalg.norm(S, axis=1, keepdims=True)
-    A, B, C = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
-    det = np.einsum("ij,ij->i", A, np.cross(B - A, C - A))
-    den = 1.0 + np.einsum("ij,ij->i", A, B) + np.einsum("ij,ij->i", B, C) + np.einsum("ij,ij->i", C, A)
-    return 2.0 * np.arctan2(det, den)
+    return triple_products(S, F)
 
 
 def _majority_sign(det: np.ndarray) -> float:
@@ -216,12 +175,6 @@ def count_flipped(S: np.ndarray, F: np.ndarray) -> int:
     """Faces whose orientation disagrees with the majority orientation (degenerate ones count)."""
     det = orientation_signs(S, F)
     return int((det * _majority_sign(det) <= 0).sum())
-
-
-def _surface_areas(V, F):
-    _, b, c = corner_edges(V, F)
-    x, y, z = cross_columns(b, c)
-    return 0.5 * np.sqrt(x * x + y * y + z * z)
 
 
 def face_densities(V: np.ndarray, F: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -235,9 +188,9 @@ def face_densities(V: np.ndarray, F: np.ndarray, S: np.ndarray) -> tuple[np.ndar
     area_fraction : (m,) float64
         Surface area of each face over the total.
     """
-    area = _surface_areas(np.asarray(V, float), F)
+    area = triangle_areas(np.asarray(V, float), F)
     frac = area / max(area.sum(), 1e-300)
-    E = spherical_triangle_areas(np.asarray(S, float), F)
+    E = signed_spherical_triangle_areas(np.asarray(S, float), F)
     E = np.maximum(E * _majority_sign(E), 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         density = np.where(frac > 0, (E / (4 * np.pi)) / np.maximum(frac, 1e-300), 1.0)

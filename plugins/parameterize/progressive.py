@@ -8,7 +8,7 @@ with Möbius centring, then local untangling; when that stalls folded, by curvat
 small base mesh) and area-corrected; each finer level is then "split back": its vertices are
 placed by their local parameterization over the coarser level (closest point, barycentric
 coordinates in the coarse face, mapped by the coarse spherical triangle), the few hundred
-triangles that fold are repaired with mean value weights (:func:`~.conformal.spherical_untangle`
+triangles that fold are repaired with mean value weights (:func:`~.multiresolution.spherical_untangle`
 ``mean_value=True``, which keeps the local density of the map), and the area correction goes on:
 
 * up to ``coarse_max_vertices`` (3000) vertices with the reweighted Tutte weights carried over from
@@ -29,23 +29,22 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from meshmark.plugins.geometry import triangle_areas, uniform_adjacency
 
 from .area import equalize_area, reweighted_tutte
-from .conformal import (
-    _barycentric_sphere,
-    _closest_point_barycentric,
-    cmcf_flow,
+from .curvature_flow import cmcf_flow
+from .diagnostics import count_flipped, orientation_signs
+from .moebius import moebius_center
+from .multiresolution import (
+    barycentric_sphere,
+    closest_point_barycentric,
     decimate_for_hierarchy,
     half_edge_slots,
     mean_value_weights,
     normalize_surface,
     outward_faces,
     spherical_untangle,
-    surface_face_areas,
-    uniform_adjacency,
 )
-from .diagnostics import count_flipped, orientation_signs
-from .moebius import moebius_center
 
 __all__ = ["progressive_sphere", "spherical_tutte"]
 
@@ -83,8 +82,8 @@ def _correct(S, F, V, area_method, outer, inner, area_iterations, area_max_verti
     """Area correction of one level followed by untangling; returns ``(S, q)`` with ``q`` the
     per-vertex log weights of the reweighted Tutte map (None for the other methods).
 
-    ``adjacency``: :func:`~.conformal.uniform_adjacency` of ``F`` (built once per level);
-    ``slots``: its :func:`~.conformal.half_edge_slots` (or None). ``start_from_map``: start the
+    ``adjacency``: :func:`~meshmark.plugins.geometry.uniform_adjacency` of ``F`` (built once per level);
+    ``slots``: its :func:`~.multiresolution.half_edge_slots` (or None). ``start_from_map``: start the
     reweighting from the mean value weights of ``S`` instead of the carried weights ``q``. The
     folds are repaired with the mean value weights of the corrected map, which keep its density
     (relaxing with the weights ``q`` spreads the compressed regions again)."""
@@ -158,7 +157,7 @@ def progressive_sphere(
         Size of the largest level that carries the reweighting weights over from the coarser one.
     fine_outer, fine_inner : int
         Rounds and sweeps on the larger levels, starting from the
-        :func:`~.conformal.mean_value_weights` of the prolonged map, which is then an equilibrium:
+        :func:`~.multiresolution.mean_value_weights` of the prolonged map, which is then an equilibrium:
         the rounds only correct the density it inherits (the carried weights do not match a finer
         discretization; there a few local sweeps fold hundreds of triangles and untangling them
         lost 5-10 % of the horse's surface to low density). ``fine_outer=0``: prolong and repair
@@ -203,13 +202,13 @@ def progressive_sphere(
             S = spherical_untangle(S_flow, Fb)
         if S is None or not np.isfinite(S).all():
             S = spherical_tutte(Vb, Fb)  # tiny meshes (tetrahedron) where the flow degenerates
-    S = moebius_center(S, Fb, weights=surface_face_areas(Vb, Fb), tol=1e-10)
+    S = moebius_center(S, Fb, weights=triangle_areas(Vb, Fb), tol=1e-10)
     S = spherical_untangle(S, Fb)
     S, q = _correct(S, Fb, Vb, area_method, base_outer, base_inner, area_iterations, area_max_vertices)
     for (Vf, Ff), (Vc, Fc) in zip(levels[-2::-1], levels[:0:-1]):
         carried = len(Vf) <= coarse_max_vertices and q is not None
-        T, B = _closest_point_barycentric(Vf, Vc, Fc)  # = prolong_to_fine, sharing the query with q
-        S = _barycentric_sphere(T, B, S)
+        T, B = closest_point_barycentric(Vf, Vc, Fc)  # = prolong_to_fine, sharing the query with q
+        S = barycentric_sphere(T, B, S)
         q = (B * q[T]).sum(axis=1) if carried else None
         slots = half_edge_slots(Ff, len(Vf))  # adjacency + where mean value weights go
         Af = uniform_adjacency(Ff, len(Vf)) if slots is None else slots.adjacency

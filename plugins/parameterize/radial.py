@@ -11,8 +11,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
-
-from .conformal import uniform_adjacency
+from meshmark.plugins.geometry import triangle_areas, uniform_adjacency
 
 __all__ = ["radial_sphere"]
 
@@ -46,7 +45,7 @@ def radial_sphere(V: np.ndarray, F: np.ndarray, *, smoothing_steps: int = 3, tim
         for _ in range(smoothing_steps):
             X = np.column_stack([solve(X[:, k]) for k in range(3)])
     if len(F):
-        area = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1)
+        area = triangle_areas(X, F)
         w = area.sum()
         c = (area[:, None] * X[F].mean(axis=1)).sum(axis=0) / w if w > 0 else X.mean(axis=0)
     else:

@@ -8,11 +8,12 @@ from typing import Literal
 
 import numpy as np
 from meshmark.flow import StageContext, hookimpl, stage
+from meshmark.plugins.geometry import triangle_areas
 from meshmark.plugins.mesh import Mesh
-from meshmark.plugins.prepare.topology import recall_report
+from meshmark.plugins.prepare.topology import attached_report
 
 from . import SphericalMesh
-from .conformal import conformal_sphere, surface_face_areas
+from .conformal import conformal_sphere
 from .diagnostics import check_sphere_topology, density_statistics, parameterization_diagnostics
 from .moebius import align_rotation, vertex_weights_from_faces
 from .progressive import progressive_sphere
@@ -23,7 +24,7 @@ def _canonical(mesh: Mesh, S: np.ndarray) -> np.ndarray:
     """Canonical rotation (area-weighted Procrustes to the input). The Möbius normalization
     (:func:`moebius_center`) is applied by the methods to the conformal / base map, before the
     density-equalizing flow: a boost applied after it would shrink the equalized regions again."""
-    area = surface_face_areas(mesh.V, mesh.F)
+    area = triangle_areas(mesh.V, mesh.F)
     S, _ = align_rotation(S, mesh.V, vertex_weights_from_faces(mesh.F, len(S), area))
     return S
 
@@ -37,10 +38,11 @@ def _result(mesh, S, method, seconds, bijective_topology):
 
 
 def _is_known_sphere(mesh: Mesh) -> bool:
-    """True when ``mesh.prepare`` already established, for this very connectivity, what
-    :func:`check_sphere_topology` checks (saves recomputing it; anything else is checked again).
-    Only connectivity facts are used: a zero ``degenerate_faces`` implies no repeated corner."""
-    r = recall_report(mesh.n_vertices, mesh.F)
+    """True when the topology report ``mesh.prepare`` attached to this mesh (``meta["topology"]``,
+    for this very connectivity) establishes what :func:`check_sphere_topology` checks; without
+    one the check computes it. Only connectivity facts are used: a zero ``degenerate_faces``
+    implies no repeated corner."""
+    r = attached_report(mesh.meta, mesh.n_vertices, mesh.F)
     return bool(r and r["closed"] and r["manifold"] and r["consistently_oriented"] and r["components"] == 1
                 and r["genus"] == 0 and r["unreferenced_vertices"] == 0 and r["degenerate_faces"] == 0
                 and r["faces"] >= 4)

@@ -8,6 +8,15 @@ from meshmark.plugins.report.figures import (
     displacement_figure,
     strength_families,
 )
+from meshmark.plugins.report.layouts import (
+    ber_tables,
+    comparison_table,
+    compression_table,
+    distortion_tables,
+    metric_table,
+    paper_tables,
+    performance_table,
+)
 from meshmark.plugins.report.paper import (
     PAPER_ATTACKS,
     attack_legend,
@@ -28,16 +37,9 @@ from meshmark.plugins.report.rows import (
 from meshmark.plugins.report.tables import (
     Table,
     attack_label,
-    ber_tables,
-    comparison_table,
-    compression_table,
-    distortion_tables,
     format_value,
     markdown_table,
     matrix_markdown,
-    metric_table,
-    paper_tables,
-    performance_table,
     pivot_table,
     read_jsonl,
     write_csv,

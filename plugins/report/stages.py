@@ -13,9 +13,10 @@ from meshmark.flow import StageContext, hookimpl, stage
 from meshmark.plugins.mesh import Mesh
 from meshmark.plugins.report.document import timing_summary, write_report
 from meshmark.plugins.report.figures import ber_bar_figure, ber_strength_figure, displacement_figure
+from meshmark.plugins.report.layouts import paper_tables
 from meshmark.plugins.report.paper import published_comparison
 from meshmark.plugins.report.rows import normalize_row, validate_row
-from meshmark.plugins.report.tables import paper_tables, write_csv, write_jsonl
+from meshmark.plugins.report.tables import write_csv, write_jsonl
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 

@@ -9,7 +9,6 @@ from meshmark.plugins.sample.sampling import (
     resample_mesh,
     sample_surface,
     signal_to_vertices,
-    vertex_normals,
 )
 
 __all__ = [
@@ -22,5 +21,4 @@ __all__ = [
     "resample_mesh",
     "sample_surface",
     "signal_to_vertices",
-    "vertex_normals",
 ]

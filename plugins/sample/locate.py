@@ -10,7 +10,7 @@ __all__ = ["locate_on_sphere", "radial_barycentrics"]
 
 _WALK_STEPS = 256
 _NEAREST_CANDIDATES = 16  # nearest centroids tested for what the walk does not place
-_CAP_SEARCH = True  # the exhaustive bounding-cap search (off only in tests of the other stages)
+_CAP_SEARCH = True  # the exhaustive bounding-cap search (switched off by tests of the other stages alone)
 _SEARCH_BUDGET = 20_000_000  # query x face tests the bounding-cap search may spend
 _TEST_CHUNK = 1_000_000  # query x face pairs tested at once
 _SMALLEST_CLASS = -30  # caps with chord radius below 2**-30 share one size class
@@ -175,6 +175,158 @@ def _cap_search(Q, centroids, radius, usable, score_pairs):
     return win_face, win_score, pairs, exhaustive
 
 
+class _Candidates:
+    """The state of one location: per face its three edge-plane normals, orientation and
+    normalized centroid; per query its placed face (``-1`` while pending), barycentrics and the
+    best candidate tested so far (score: the smallest barycentric, ``-inf`` when behind)."""
+
+    def __init__(self, S: np.ndarray, F: np.ndarray, Q: np.ndarray, tolerance: float):
+        N, m = Q.shape[0], F.shape[0]
+        # componentwise (no (m, 3) temporaries): normals[f] = (b x c, c x a, a x b) of face f
+        Sx, Sy, Sz = S[:, 0], S[:, 1], S[:, 2]
+        ax, ay, az = Sx[F[:, 0]], Sy[F[:, 0]], Sz[F[:, 0]]
+        bx, by, bz = Sx[F[:, 1]], Sy[F[:, 1]], Sz[F[:, 1]]
+        cx, cy, cz = Sx[F[:, 2]], Sy[F[:, 2]], Sz[F[:, 2]]
+        normals = np.empty((m, 9))
+        for col, (ux, uy, uz, vx, vy, vz) in enumerate(
+            [(bx, by, bz, cx, cy, cz), (cx, cy, cz, ax, ay, az), (ax, ay, az, bx, by, bz)]
+        ):
+            normals[:, 3 * col] = uy * vz - uz * vy
+            normals[:, 3 * col + 1] = uz * vx - ux * vz
+            normals[:, 3 * col + 2] = ux * vy - uy * vx
+        self.normals = normals
+        self.orientation = np.sign(ax * normals[:, 0] + ay * normals[:, 1] + az * normals[:, 2])
+        centroids = np.stack([ax + bx + cx, ay + by + cy, az + bz + cz], axis=1)
+        lengths = np.linalg.norm(centroids, axis=1, keepdims=True)
+        centroids /= np.where(lengths == 0, 1.0, lengths)
+        self.centroids = centroids
+        self.tree = cKDTree(centroids, balanced_tree=False, compact_nodes=False)
+        self.Q = Q
+        self.Qx, self.Qy, self.Qz = (np.ascontiguousarray(Q[:, i]) for i in range(3))
+        self.tolerance = tolerance
+        self.face = np.full(N, -1, dtype=np.int64)
+        self.bary = np.zeros((N, 3))
+        self.best_face = np.zeros(N, dtype=np.int64)
+        self.best_score = np.full(N, -np.inf)
+        self.tests = 0
+
+    def scores(self, rows: np.ndarray, f: np.ndarray):
+        """Barycentrics of Q[rows] in faces f and their score (smallest one, -inf if behind)."""
+        n = self.normals[f]
+        qx, qy, qz = self.Qx[rows], self.Qy[rows], self.Qz[rows]
+        w0 = qx * n[:, 0] + qy * n[:, 1] + qz * n[:, 2]
+        w1 = qx * n[:, 3] + qy * n[:, 4] + qz * n[:, 5]
+        w2 = qx * n[:, 6] + qy * n[:, 7] + qz * n[:, 8]
+        total = w0 + w1 + w2
+        front = total * self.orientation[f] > 0
+        total[total == 0] = 1.0
+        b = np.stack([w0 / total, w1 / total, w2 / total], axis=1)
+        smallest = np.minimum(np.minimum(b[:, 0], b[:, 1]), b[:, 2])
+        return b, np.where(front, smallest, -np.inf), front
+
+    def record(self, rows: np.ndarray, f: np.ndarray, b: np.ndarray, score: np.ndarray) -> np.ndarray:
+        """Keep strictly better candidates; place the rows whose better score passes (hits)."""
+        better = score > self.best_score[rows]
+        self.best_score[rows[better]] = score[better]
+        self.best_face[rows[better]] = f[better]
+        hit = better & (score >= -self.tolerance)
+        self.face[rows[hit]] = f[hit]
+        self.bary[rows[hit]] = b[hit]
+        return hit
+
+
+def _walk(found: _Candidates, F: np.ndarray, n_vertices: int) -> tuple[np.ndarray, int]:
+    """Stage 1: from the nearest centroid's face, walk across the edge opposite the most negative
+    barycentric. Returns the queries left unplaced (increasing) and the steps of the longest walk."""
+    N = found.Q.shape[0]
+    _, current = found.tree.query(found.Q, k=1)
+    current = np.asarray(current, dtype=np.int64).reshape(N)
+    found.best_face[:] = current  # fallback when no candidate even faces the query
+    pending = np.arange(N)
+    across = None
+    walked = 0
+    stopped = []  # queries whose walk ended unplaced
+    checkpoint, power, since = current, 1, 0  # Brent: compare with the face at the last power of 2
+    while pending.size:
+        b, score, front = found.scores(pending, current)
+        found.tests += pending.size
+        hit = found.record(pending, current, b, score)
+        walked += 1
+        go_on = ~hit & front
+        if walked >= _WALK_STEPS or not go_on.any():
+            stopped.append(pending[~hit])
+            break
+        if across is None:
+            across = _twin_finder(F, n_vertices)
+        step = across(current, np.argmin(b, axis=1))
+        go_on &= (step >= 0) & (step != checkpoint)
+        stopped.append(pending[~hit & ~go_on])
+        pending, current, checkpoint = pending[go_on], step[go_on], checkpoint[go_on]
+        since += 1
+        if since == power:
+            checkpoint, power, since = current, 2 * power, 0
+    return (np.sort(np.concatenate(stopped)) if stopped else np.empty(0, dtype=np.int64)), walked
+
+
+def _nearest_candidates(found: _Candidates, pending: np.ndarray) -> np.ndarray:
+    """Stage 2: test the ``_NEAREST_CANDIDATES`` nearest centroids of what the walk did not place
+    (all at once, in chunks); returns the queries still unplaced."""
+    k = min(int(_NEAREST_CANDIDATES), found.centroids.shape[0])
+    if not pending.size or k <= 0:
+        return pending
+    still = []
+    for start in range(0, pending.size, max(1, _TEST_CHUNK // k)):
+        chunk = pending[start:start + max(1, _TEST_CHUNK // k)]
+        _, cand = found.tree.query(found.Q[chunk], k=k)
+        cand = np.asarray(cand, dtype=np.int64).reshape(chunk.size, k)
+        b, score, _ = found.scores(np.repeat(chunk, k), cand.reshape(-1))
+        found.tests += chunk.size * k
+        pick = np.argmax(score.reshape(chunk.size, k), axis=1)  # first (nearest) of the best
+        take = np.arange(chunk.size) * k + pick
+        hit = found.record(chunk, cand[np.arange(chunk.size), pick], b[take], score[take])
+        still.append(chunk[~hit])
+    return np.concatenate(still)
+
+
+def _search_caps(found: _Candidates, S: np.ndarray, F: np.ndarray, pending: np.ndarray):
+    """Stage 3: the exhaustive search over every face whose bounding cap holds a pending query.
+
+    Returns
+    -------
+    pending : (P,) int64
+        Queries no face contains (among those the budget let it test).
+    pairs : int
+    exhaustive : bool
+    """
+    if not pending.size or not _CAP_SEARCH:
+        return pending, 0, True
+    m = F.shape[0]
+    radius = _cap_radii(S[F[:, 0]], S[F[:, 1]], S[F[:, 2]], found.centroids, found.tolerance)
+    win_face, win_score, pairs, exhaustive = _cap_search(
+        found.Q[pending], found.centroids, radius, found.orientation != 0,
+        lambda qi, fi: found.scores(pending[qi], fi)[1],
+    )
+    found.tests += pairs
+    hits = np.flatnonzero(win_face < m)
+    b, score, _ = found.scores(pending[hits], win_face[hits])
+    found.tests += hits.size
+    found.record(pending[hits], win_face[hits], b, score)
+    return pending[found.face[pending] < 0], pairs, exhaustive
+
+
+def _fall_back(found: _Candidates, S: np.ndarray, F: np.ndarray, pending: np.ndarray) -> None:
+    """Uncontained queries: the best candidate tested, barycentrics clamped to ``>= 0`` and renormalized."""
+    if not pending.size:
+        return
+    f = found.best_face[pending]
+    b = radial_barycentrics(S, F, f, found.Q[pending])
+    b = np.clip(np.nan_to_num(b, nan=1.0 / 3.0), 0.0, None)
+    sums = b.sum(axis=1, keepdims=True)
+    b = np.where(sums > 0, b / np.where(sums > 0, sums, 1.0), 1.0 / 3.0)
+    found.face[pending] = f
+    found.bary[pending] = b
+
+
 def locate_on_sphere(
     S: np.ndarray,
     F: np.ndarray,
@@ -261,132 +413,18 @@ def locate_on_sphere(
     F = F.astype(np.int64)
     if F.min() < 0 or F.max() >= S.shape[0]:
         raise ValueError(f"F indexes vertices outside 0..{S.shape[0] - 1}")
-    N, m = Q.shape[0], F.shape[0]
-    # componentwise (no (m, 3) temporaries): normals[f] = (b x c, c x a, a x b) of face f
-    Sx, Sy, Sz = S[:, 0], S[:, 1], S[:, 2]
-    ax, ay, az = Sx[F[:, 0]], Sy[F[:, 0]], Sz[F[:, 0]]
-    bx, by, bz = Sx[F[:, 1]], Sy[F[:, 1]], Sz[F[:, 1]]
-    cx, cy, cz = Sx[F[:, 2]], Sy[F[:, 2]], Sz[F[:, 2]]
-    normals = np.empty((m, 9))
-    for col, (ux, uy, uz, vx, vy, vz) in enumerate(
-        [(bx, by, bz, cx, cy, cz), (cx, cy, cz, ax, ay, az), (ax, ay, az, bx, by, bz)]
-    ):
-        normals[:, 3 * col] = uy * vz - uz * vy
-        normals[:, 3 * col + 1] = uz * vx - ux * vz
-        normals[:, 3 * col + 2] = ux * vy - uy * vx
-    orientation = np.sign(ax * normals[:, 0] + ay * normals[:, 1] + az * normals[:, 2])
-    centroids = np.stack([ax + bx + cx, ay + by + cy, az + bz + cz], axis=1)
-    lengths = np.linalg.norm(centroids, axis=1, keepdims=True)
-    centroids /= np.where(lengths == 0, 1.0, lengths)
-    tree = cKDTree(centroids, balanced_tree=False, compact_nodes=False)
-    Qx, Qy, Qz = (np.ascontiguousarray(Q[:, i]) for i in range(3))
-
-    face = np.full(N, -1, dtype=np.int64)
-    bary = np.zeros((N, 3))
-    best_face = np.zeros(N, dtype=np.int64)
-    best_score = np.full(N, -np.inf)
-    tests = 0
-
-    def scores(rows, f):
-        """Barycentrics of Q[rows] in faces f and their score (smallest one, -inf if behind)."""
-        n = normals[f]
-        qx, qy, qz = Qx[rows], Qy[rows], Qz[rows]
-        w0 = qx * n[:, 0] + qy * n[:, 1] + qz * n[:, 2]
-        w1 = qx * n[:, 3] + qy * n[:, 4] + qz * n[:, 5]
-        w2 = qx * n[:, 6] + qy * n[:, 7] + qz * n[:, 8]
-        total = w0 + w1 + w2
-        front = total * orientation[f] > 0
-        total[total == 0] = 1.0
-        b = np.stack([w0 / total, w1 / total, w2 / total], axis=1)
-        smallest = np.minimum(np.minimum(b[:, 0], b[:, 1]), b[:, 2])
-        return b, np.where(front, smallest, -np.inf), front
-
-    def record(rows, f, b, score):
-        """Keep strictly better candidates; place the rows whose better score passes (hits)."""
-        better = score > best_score[rows]
-        best_score[rows[better]] = score[better]
-        best_face[rows[better]] = f[better]
-        hit = better & (score >= -tolerance)
-        face[rows[hit]] = f[hit]
-        bary[rows[hit]] = b[hit]
-        return hit
-
-    # 1. nearest centroid, then walk across the edge opposite the most negative barycentric
-    _, current = tree.query(Q, k=1)
-    current = np.asarray(current, dtype=np.int64).reshape(N)
-    best_face[:] = current  # fallback when no candidate even faces the query
-    pending = np.arange(N)
-    across = None
-    walked = 0
-    stopped = []  # queries whose walk ended unplaced
-    checkpoint, power, since = current, 1, 0  # Brent: compare with the face at the last power of 2
-    while pending.size:
-        b, score, front = scores(pending, current)
-        tests += pending.size
-        hit = record(pending, current, b, score)
-        walked += 1
-        go_on = ~hit & front
-        if walked >= _WALK_STEPS or not go_on.any():
-            stopped.append(pending[~hit])
-            break
-        if across is None:
-            across = _twin_finder(F, S.shape[0])
-        step = across(current, np.argmin(b, axis=1))
-        go_on &= (step >= 0) & (step != checkpoint)
-        stopped.append(pending[~hit & ~go_on])
-        pending, current, checkpoint = pending[go_on], step[go_on], checkpoint[go_on]
-        since += 1
-        if since == power:
-            checkpoint, power, since = current, 2 * power, 0
-    pending = np.sort(np.concatenate(stopped)) if stopped else np.empty(0, dtype=np.int64)
-
-    # 2. what the walk did not place: the k nearest centroids, all at once (in chunks)
-    k = min(int(_NEAREST_CANDIDATES), m)
-    if pending.size and k > 0:
-        still = []
-        for start in range(0, pending.size, max(1, _TEST_CHUNK // k)):
-            chunk = pending[start:start + max(1, _TEST_CHUNK // k)]
-            _, cand = tree.query(Q[chunk], k=k)
-            cand = np.asarray(cand, dtype=np.int64).reshape(chunk.size, k)
-            b, score, _ = scores(np.repeat(chunk, k), cand.reshape(-1))
-            tests += chunk.size * k
-            pick = np.argmax(score.reshape(chunk.size, k), axis=1)  # first (nearest) of the best
-            take = np.arange(chunk.size) * k + pick
-            hit = record(chunk, cand[np.arange(chunk.size), pick], b[take], score[take])
-            still.append(chunk[~hit])
-        pending = np.concatenate(still)
-
-    # 3. exhaustive search over every face whose bounding cap holds the query
+    found = _Candidates(S, F, Q, tolerance)
+    pending, walked = _walk(found, F, S.shape[0])
+    pending = _nearest_candidates(found, pending)
     searched = int(pending.size)
-    search_pairs = 0
-    exhaustive = True
-    if pending.size and _CAP_SEARCH:
-        radius = _cap_radii(S[F[:, 0]], S[F[:, 1]], S[F[:, 2]], centroids, tolerance)
-        win_face, win_score, search_pairs, exhaustive = _cap_search(
-            Q[pending], centroids, radius, orientation != 0, lambda qi, fi: scores(pending[qi], fi)[1]
-        )
-        tests += search_pairs
-        found = np.flatnonzero(win_face < m)
-        b, score, _ = scores(pending[found], win_face[found])
-        tests += found.size
-        record(pending[found], win_face[found], b, score)
-        pending = pending[face[pending] < 0]
-
-    unlocated = int(pending.size)
-    if unlocated:
-        f = best_face[pending]
-        b = radial_barycentrics(S, F, f, Q[pending])
-        b = np.clip(np.nan_to_num(b, nan=1.0 / 3.0), 0.0, None)
-        sums = b.sum(axis=1, keepdims=True)
-        b = np.where(sums > 0, b / np.where(sums > 0, sums, 1.0), 1.0 / 3.0)
-        face[pending] = f
-        bary[pending] = b
+    pending, search_pairs, exhaustive = _search_caps(found, S, F, pending)
+    _fall_back(found, S, F, pending)
     if diagnostics is not None:
-        diagnostics["unlocated"] = unlocated
+        diagnostics["unlocated"] = int(pending.size)
         diagnostics["unlocated_index"] = pending.astype(np.int64)  # which queries, increasing
         diagnostics["walk_steps"] = int(walked)
-        diagnostics["tests"] = int(tests)
+        diagnostics["tests"] = int(found.tests)
         diagnostics["searched"] = searched
         diagnostics["search_pairs"] = search_pairs
         diagnostics["exhaustive"] = bool(exhaustive)
-    return face, bary
+    return found.face, found.bary

@@ -23,6 +23,7 @@ import dataclasses
 import time
 
 import numpy as np
+from meshmark.plugins.geometry import vertex_normals
 from meshmark.plugins.mesh import as_mesh_arrays, bounding_box_diagonal
 from meshmark.plugins.sample.locate import _unit_rows, locate_on_sphere
 from meshmark.plugins.sphere.hierarchy import (
@@ -42,7 +43,6 @@ __all__ = [
     "sample_surface",
     "signal_to_vertices",
     "resample_mesh",
-    "vertex_normals",
 ]
 
 DEFAULT_MAX_LEVEL = 8
@@ -171,17 +171,6 @@ def choose_level(n_vertices: int, base: str = "icosahedron", *, max_level: int =
         if sample_count(base, level) >= n_vertices:
             return level
     return int(max_level)
-
-
-def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals ``(n, 3)`` (zero rows for vertices without area)."""
-    cross = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    N = np.zeros_like(V)
-    idx = F.reshape(-1)
-    for d in range(3):
-        N[:, d] = np.bincount(idx, weights=np.repeat(cross[:, d], 3), minlength=V.shape[0])
-    lengths = np.linalg.norm(N, axis=1, keepdims=True)
-    return N / np.where(lengths > 0, lengths, 1.0)
 
 
 def _interpolate(values: np.ndarray, corners: np.ndarray, bary: np.ndarray) -> np.ndarray:

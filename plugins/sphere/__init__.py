@@ -8,7 +8,6 @@ from meshmark.plugins.sphere.hierarchy import (
     base_polyhedron,
     locate_in_hierarchy,
     sample_count,
-    spherical_triangle_areas,
     subdivided_sphere,
     vertex_dual_areas,
 )
@@ -21,7 +20,6 @@ __all__ = [
     "base_polyhedron",
     "locate_in_hierarchy",
     "sample_count",
-    "spherical_triangle_areas",
     "subdivided_sphere",
     "vertex_dual_areas",
 ]

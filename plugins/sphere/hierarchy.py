@@ -30,6 +30,13 @@ import dataclasses
 import functools
 
 import numpy as np
+from meshmark.plugins.geometry import (
+    PLATONIC_SOLIDS,
+    platonic_solid,
+    spherical_triangle_areas,
+    subdivide_on_sphere,
+    vertex_areas,
+)
 
 __all__ = [
     "BASES",
@@ -39,12 +46,11 @@ __all__ = [
     "subdivided_sphere",
     "sample_count",
     "base_polyhedron",
-    "spherical_triangle_areas",
     "vertex_dual_areas",
     "locate_in_hierarchy",
 ]
 
-BASES = ("icosahedron", "octahedron", "tetrahedron")
+BASES = PLATONIC_SOLIDS
 MAX_LEVEL = 9
 STENCIL_COLUMNS = ("v1", "v2", "f1", "f2", "e1", "e2", "e3", "e4")
 _BASE_FACES = {"icosahedron": 20, "octahedron": 8, "tetrahedron": 4}
@@ -129,18 +135,6 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def _normalize(X: np.ndarray) -> np.ndarray:
-    return X / np.linalg.norm(X, axis=1, keepdims=True)
-
-
-def _orient_outward(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    det = np.einsum("ij,ij->i", V[F[:, 0]], np.cross(V[F[:, 1]], V[F[:, 2]]))
-    F = F.copy()
-    flip = det < 0
-    F[flip] = F[flip][:, [0, 2, 1]]
-    return F
-
-
 def base_polyhedron(base: str) -> tuple[np.ndarray, np.ndarray]:
     """Unit-sphere vertices and outward faces of a platonic base.
 
@@ -150,32 +144,7 @@ def base_polyhedron(base: str) -> tuple[np.ndarray, np.ndarray]:
     F : (m0, 3) int64
     """
     _check_base(base)
-    if base == "tetrahedron":
-        V = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], dtype=float) / np.sqrt(3)
-        F = np.array([[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]], dtype=np.int64)
-    elif base == "octahedron":
-        V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=float)
-        F = np.array(
-            [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]],
-            dtype=np.int64,
-        )
-    else:
-        p = (1.0 + np.sqrt(5.0)) / 2.0
-        V = np.array(
-            [[-1, p, 0], [1, p, 0], [-1, -p, 0], [1, -p, 0],
-             [0, -1, p], [0, 1, p], [0, -1, -p], [0, 1, -p],
-             [p, 0, -1], [p, 0, 1], [-p, 0, -1], [-p, 0, 1]],
-            dtype=float,
-        )
-        V = _normalize(V)
-        F = np.array(
-            [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11],
-             [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
-             [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
-             [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]],
-            dtype=np.int64,
-        )
-    return V, _orient_outward(V, F)
+    return platonic_solid(base)
 
 
 def _half_edge_opposite(F: np.ndarray, n: int):
@@ -201,24 +170,9 @@ def _lookup(keys: np.ndarray, opp: np.ndarray, x: np.ndarray, y: np.ndarray, n: 
 
 def _subdivide(V: np.ndarray, F: np.ndarray):
     """One 1-to-4 split: new vertices, new faces and the Butterfly stencils of the new vertices."""
-    n, m = V.shape[0], F.shape[0]
-    a, b, c = F[:, 0], F[:, 1], F[:, 2]
-    lo = np.minimum(np.concatenate([a, b, c]), np.concatenate([b, c, a]))
-    hi = np.maximum(np.concatenate([a, b, c]), np.concatenate([b, c, a]))
-    edge_keys, inverse = np.unique(lo * n + hi, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    v1, v2 = edge_keys // n, edge_keys % n
-    new_ids = n + np.arange(edge_keys.size, dtype=np.int64)
-    midpoints = _normalize(V[v1] + V[v2])
-    m_ab, m_bc, m_ca = new_ids[inverse[:m]], new_ids[inverse[m:2 * m]], new_ids[inverse[2 * m:]]
-    F_new = np.concatenate(
-        [
-            np.stack([a, m_ab, m_ca], axis=1),
-            np.stack([b, m_bc, m_ab], axis=1),
-            np.stack([c, m_ca, m_bc], axis=1),
-            np.stack([m_ab, m_bc, m_ca], axis=1),
-        ]
-    )
+    n = V.shape[0]
+    V_new, F_new, parents = subdivide_on_sphere(V, F)
+    v1, v2 = parents[:, 0], parents[:, 1]
     keys, opp = _half_edge_opposite(F, n)
     f1 = _lookup(keys, opp, v1, v2, n)
     f2 = _lookup(keys, opp, v2, v1, n)
@@ -227,7 +181,7 @@ def _subdivide(V: np.ndarray, F: np.ndarray):
     e3 = _lookup(keys, opp, f1, v2, n)
     e4 = _lookup(keys, opp, v2, f2, n)
     stencil = np.stack([v1, v2, f1, f2, e1, e2, e3, e4], axis=1).astype(np.int64)
-    return np.concatenate([V, midpoints]), F_new.astype(np.int64), stencil
+    return V_new, F_new, stencil
 
 
 @functools.lru_cache(maxsize=64)
@@ -274,30 +228,9 @@ def subdivided_sphere(base: str = "icosahedron", level: int = 5) -> SphereHierar
     return _build(base, int(level))
 
 
-def spherical_triangle_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Areas of the spherical triangles spanned by unit vectors (Van Oosterom & Strackee 1983).
-
-    Parameters
-    ----------
-    V : (n, 3) float64
-        Unit vectors.
-    F : (m, 3) int64
-
-    Returns
-    -------
-    (m,) float64
-        Solid angles (a closed, non-overlapping spherical mesh sums to ``4 pi``).
-    """
-    A, B, C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    numerator = np.abs(np.einsum("ij,ij->i", A, np.cross(B, C)))
-    denominator = 1.0 + np.einsum("ij,ij->i", A, B) + np.einsum("ij,ij->i", B, C) + np.einsum("ij,ij->i", C, A)
-    return 2.0 * np.arctan2(numerator, denominator)
-
-
 def vertex_dual_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """A third of the spherical areas of the triangles around each vertex, ``(n,)``."""
-    third = spherical_triangle_areas(V, F) / 3.0
-    return np.bincount(F.reshape(-1), weights=np.repeat(third, 3), minlength=V.shape[0])
+    """A third of the spherical areas of the triangles around each vertex, ``(n,)`` (unit vectors ``V``)."""
+    return vertex_areas(V, F, spherical_triangle_areas(V, F))
 
 
 @functools.lru_cache(maxsize=64)
