@@ -6,14 +6,15 @@ import pytest
 from meshmark.flow import StageContext
 from meshmark.flow.stage import STAGE_ATTR
 from meshmark.plugins.compress import stages
-from meshmark.plugins.compress.decimate import topology_report
-from meshmark.plugins.compress.train import _icosphere
+from meshmark.plugins.compress.decimate import closed_manifold
+from meshmark.plugins.geometry import icosphere
 from meshmark.plugins.mesh import Mesh
+from meshmark.plugins.prepare.topology import topology_report
 
 
 @pytest.fixture
 def ball():
-    V, F = _icosphere(3)
+    V, F = icosphere(3)
     return Mesh(V, F, name="ball")
 
 
@@ -30,7 +31,7 @@ def test_decimate_stage(ball):
     d = out.meta["decimation"]
     assert out.n_faces == d["faces_after"] and ball.n_faces == 1280  # input untouched
     assert {"edges_before", "edges_collapsed", "edges_removed", "final_edges", "time_s"} <= set(d)
-    assert topology_report(out.F, out.n_vertices)["closed_manifold"]
+    assert closed_manifold(topology_report(out.V, out.F))
 
 
 def test_mlff_stage(ball):

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import hashlib
+import hmac
 import json
+import zlib
 
 import numpy as np
 import pytest
@@ -13,6 +15,7 @@ from meshmark.plugins.watermark import keys
 from meshmark.plugins.watermark import record as rec
 
 KEY = "an-unguessable-watermark-key-4711"
+FAST = keys.ScryptParams(n=2**10, r=8, p=1)  # cheap stretching for tests that write many records
 
 
 def _arrays():
@@ -57,7 +60,7 @@ def test_round_trip(written):
 
 def test_layout_matches_the_documented_format(written):
     data = written.read_bytes()
-    assert data[:6] == b"MMREC\0" and int.from_bytes(data[6:8], "little") == 1
+    assert data[:6] == b"MMREC\0" and int.from_bytes(data[6:8], "little") == 2
     hlen = int.from_bytes(data[8:12], "little")
     meta = json.loads(data[12:12 + hlen])
     start = (12 + hlen + 7) // 8 * 8
@@ -65,15 +68,20 @@ def test_layout_matches_the_documented_format(written):
     body = data[:-64]
     assert hashlib.sha256(body).digest() == data[-64:-32]
     salt = bytes.fromhex(meta["key_salt"])
-    import hmac
-    tag = hmac.new(keys.derive(KEY, "record-mac", salt=salt), body, hashlib.sha256).digest()
+    assert meta["kdf"] == {"name": "scrypt", "n": 2**16, "r": 8, "p": 1}
+    material = hashlib.scrypt(KEY.encode(), salt=salt, n=2**16, r=8, p=1, maxmem=2**27, dklen=32)
+    stretched = keys.StretchedKey(material, salt, keys.DEFAULT_KDF)
+    tag = hmac.new(keys.derive(stretched, "record-mac", salt=salt), body, hashlib.sha256).digest()
     assert tag == data[-32:]
-    assert meta["key_check"] == keys.key_check(KEY, salt)
+    assert meta["key_check"] == keys.key_check(stretched, salt)
+    assert meta["key_check"] != keys.key_check(KEY, salt)  # never the raw key's (version-1) check
     v = next(e for e in meta["arrays"] if e["name"] == "V")
-    raw = data[start + v["offset"]: start + v["offset"] + v["nbytes"]]
-    assert np.array_equal(np.frombuffer(raw, "<f8").reshape(v["shape"]), _arrays()["V"])
+    assert v["codec"] == "zlib"
+    stored = data[start + v["offset"]: start + v["offset"] + v["nbytes"]]
+    planes = np.frombuffer(zlib.decompress(stored), np.uint8).reshape(8, -1).T.copy()
+    assert np.array_equal(planes.view("<f8").reshape(v["shape"]), _arrays()["V"])
     info = rec.inspect_record(written)
-    assert info["version"] == 1 and info["header"]["levels"] == 3
+    assert info["version"] == 2 and info["header"]["levels"] == 3 and info["kdf"]["name"] == "scrypt"
     assert {e["name"] for e in info["arrays"]} == set(_arrays())
 
 
@@ -93,15 +101,18 @@ def test_key_never_in_the_file(tmp_path):
     data = path.read_bytes()
     for form in (KEY.encode(), KEY.encode("utf-16-le"), KEY.encode().hex().encode(), KEY.upper().encode()):
         assert form not in data
-    with pytest.raises(ValueError, match="contains the key"):
-        rec.write_record(tmp_path / "bad.mmrec", {"note": KEY}, {}, KEY)
-    with pytest.raises(ValueError, match="contains the key") as info:
-        rec.write_record(tmp_path / "bad.mmrec", {"args": ["--key", f"x{KEY}y"]}, {}, KEY)
-    assert KEY not in str(info.value)
-    with pytest.raises(ValueError, match="contains the key"):
-        rec.write_record(tmp_path / "bad.mmrec", {"note": KEY}, {}, KEY.encode())
-    assert not (tmp_path / "bad.mmrec").exists()
     assert oct(path.stat().st_mode & 0o777) == "0o644"
+
+
+@pytest.mark.parametrize("key", ["bunny", "conv", "text", "levels", b"bunny"])
+def test_a_key_equal_to_a_header_word_is_accepted(tmp_path, key):
+    # regression (issue 15 item 4): such keys were refused with "the record header contains the key itself"
+    path = tmp_path / "w.mmrec"
+    rec.write_record(path, HEADER, _arrays(), key, kdf=FAST)
+    header, _ = rec.read_record(path, key)
+    assert header["name"] == "bunny"
+    with pytest.raises(rec.WrongKeyError):
+        rec.read_record(path, "bunnY")
 
 
 def test_every_single_byte_change_is_detected(written):
@@ -182,19 +193,44 @@ def _meta(**changes):
 def test_newer_version_is_refused_naming_both(tmp_path):
     path = tmp_path / "future.mmrec"
     _craft(path, _meta(), version=7)
-    with pytest.raises(rec.UnsupportedVersionError, match=r"version 7.*version 1"):
+    with pytest.raises(rec.UnsupportedVersionError, match=r"version 7.*version 2"):
         rec.read_record(path)
     _craft(path, _meta(), version=0)
     with pytest.raises(rec.UnsupportedVersionError, match="version 0"):
         rec.inspect_record(path)
 
 
-def test_older_supported_version_is_read(written, monkeypatch):
-    # pretend this meshmark writes version 2 and still reads version 1
-    monkeypatch.setattr(rec, "FORMAT_VERSION", 2)
-    monkeypatch.setitem(rec._PARSERS, 2, rec._parse_v1)
-    header, arrays = rec.read_record(written, KEY)
-    assert header["levels"] == 3 and arrays["V"].shape == (50, 3)
+def _version1_bytes(header: dict, arrays: dict, key: str) -> bytes:
+    """A record exactly as meshmark wrote them before version 2 (raw arrays, unstretched key)."""
+    salt = bytes(range(16))
+    table, blobs, offset = [], [], 0
+    for name, a in arrays.items():
+        a = np.ascontiguousarray(a, dtype=a.dtype.newbyteorder("<"))
+        table.append({"name": name, "dtype": a.dtype.str, "shape": list(a.shape), "offset": offset,
+                      "nbytes": a.nbytes})
+        blobs.append(a.tobytes() + b"\0" * (-a.nbytes % 8))
+        offset += len(blobs[-1])
+    meta = {"format": "meshmark-record", "key_salt": salt.hex(), "key_check": keys.key_check(key, salt),
+            "kdf": "hkdf-sha256", "mac": "hmac-sha256", "arrays": table, "data_size": offset, "header": header}
+    head = json.dumps(meta, sort_keys=True, separators=(",", ":")).encode()
+    body = b"MMREC\0" + (1).to_bytes(2, "little") + len(head).to_bytes(4, "little") + head
+    body += b"\0" * (-len(body) % 8) + b"".join(blobs)
+    tag = hmac.new(keys.derive(key, "record-mac", salt=salt), body, hashlib.sha256).digest()
+    return body + hashlib.sha256(body).digest() + tag
+
+
+def test_version_1_records_are_still_read(tmp_path):
+    path = tmp_path / "v1.mmrec"
+    path.write_bytes(_version1_bytes({"levels": 3}, _arrays(), KEY))
+    header, arrays = rec.read_record(path, KEY)
+    assert header == {"levels": 3}
+    for name, a in _arrays().items():
+        assert np.array_equal(arrays[name], a)
+    assert rec.inspect_record(path)["version"] == 1
+    with pytest.raises(rec.WrongKeyError):
+        rec.read_record(path, KEY + "x")
+    with pytest.raises(rec.WrongKeyError, match="version-1"):
+        rec.read_record(path, keys.stretch_key(KEY, bytes(range(16)), FAST))
 
 
 def test_truncated_and_foreign_files(written, tmp_path):
@@ -347,3 +383,130 @@ def test_fuzz_mutated_records_only_raise_record_errors(tmp_path, tmp_path_factor
         return
     # only edits that cancel out can pass the HMAC
     assert bytes(data) == _sample_bytes(tmp_path_factory)
+
+
+# ----------------------------------------------------------------- version 2: limits, codecs, stretching
+def _craft2(path, arrays_table, data: bytes, **changes):
+    meta = _meta(kdf={"name": "scrypt", "n": 1024, "r": 8, "p": 1}, arrays=arrays_table,
+                 data_size=len(data), **changes)
+    _craft(path, meta, data, version=2)
+
+
+def test_deeply_nested_header_is_a_clear_error(tmp_path):
+    # regression (issue 15 item 2): nesting made json.loads recurse; now a depth limit names the problem
+    path = tmp_path / "deep.mmrec"
+    _craft(path, _meta(header={"x": json.loads("[" * 40 + "]" * 40)}), version=2)
+    with pytest.raises(rec.CorruptRecordError, match="nests .* levels"):
+        rec.read_record(path)
+    with pytest.raises(ValueError, match="nests"):
+        rec.write_record(tmp_path / "w.mmrec", {"x": json.loads("[" * 40 + "]" * 40)}, {}, KEY, kdf=FAST)
+    rec.write_record(tmp_path / "ok.mmrec", {"x": json.loads("[" * 20 + "]" * 20)}, {}, KEY, kdf=FAST)
+
+
+def test_decompression_bomb_is_refused_before_inflating(tmp_path):
+    blob = zlib.compress(b"\0" * (64 << 20), 9)  # 64 MiB of zeros in ~65 kB
+    blob += b"\0" * (-len(blob) % 8)
+    entry = {"name": "V", "dtype": "<f8", "shape": [8 << 20], "codec": "zlib", "offset": 0, "nbytes": len(blob)}
+    path = tmp_path / "bomb.mmrec"
+    _craft2(path, [entry], blob)
+    with pytest.raises(rec.CorruptRecordError, match="decompression bomb"):
+        rec.read_record(path)
+    _craft2(path, [dict(entry, shape=[1000])], blob)  # announces less than the stream holds
+    with pytest.raises(rec.CorruptRecordError, match="announces 8000"):
+        rec.read_record(path)
+    with pytest.raises(rec.CorruptRecordError, match="limit"):  # the explicit cap
+        rec.read_record(written_small(tmp_path), max_decoded_bytes=100)
+
+
+def written_small(tmp_path):
+    path = tmp_path / "small.mmrec"
+    if not path.exists():
+        rec.write_record(path, HEADER, _arrays(), KEY, kdf=FAST)
+    return path
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"kdf": {"name": "scrypt", "n": 1000, "r": 8, "p": 1}}, "power of 2"),
+    ({"kdf": {"name": "scrypt", "n": 2**22, "r": 8, "p": 1}}, "n must be"),
+    ({"kdf": {"name": "scrypt", "n": 2**20, "r": 64, "p": 1}}, "more than"),
+    ({"kdf": {"name": "argon", "n": 2, "r": 1, "p": 1}}, "scrypt"),
+    ({"kdf": "hkdf-sha256"}, "scrypt"),
+])
+def test_bad_kdf_parameters_are_refused(tmp_path, change, match):
+    path = tmp_path / "kdf.mmrec"
+    _craft(path, _meta(**change), version=2)
+    with pytest.raises(rec.CorruptRecordError, match=match):
+        rec.read_record(path)
+
+
+def test_unknown_codec_and_garbage_stream(tmp_path):
+    path = tmp_path / "c.mmrec"
+    entry = {"name": "V", "dtype": "<f8", "shape": [2], "codec": "brotli", "offset": 0, "nbytes": 8}
+    _craft2(path, [entry], b"\0" * 8)
+    with pytest.raises(rec.CorruptRecordError, match="codec"):
+        rec.read_record(path)
+    _craft2(path, [dict(entry, codec="zlib")], b"\x78\x9c\xff\xff\xff\xff\xff\xff")
+    with pytest.raises(rec.CorruptRecordError, match="inflate"):
+        rec.read_record(path)
+    _craft2(path, [dict(entry, codec="octahedral16", shape=[2, 2])], b"\0" * 8)
+    with pytest.raises(rec.CorruptRecordError, match=r"\(n, 3\)"):
+        rec.read_record(path)
+
+
+def test_lossy_codecs_only_where_they_fit(tmp_path):
+    rng = np.random.default_rng(3)
+    normals = rng.standard_normal((500, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    bary = rng.random((500, 3))
+    bary /= bary.sum(axis=1, keepdims=True)
+    arrays = {"normals": normals, "sample_bary": bary, "other": bary.copy()}
+    path = tmp_path / "q.mmrec"
+    rec.write_record(path, {}, arrays, KEY, kdf=FAST)
+    table = {e["name"]: e["codec"] for e in rec.inspect_record(path)["arrays"]}
+    assert table == {"normals": "octahedral16", "sample_bary": "barycentric16", "other": "zlib"}
+    _, got = rec.read_record(path, KEY)
+    assert np.max(np.arccos(np.clip(np.sum(got["normals"] * normals, axis=1), -1, 1))) < 1e-4
+    np.testing.assert_allclose(np.linalg.norm(got["normals"], axis=1), 1.0, atol=1e-12)
+    assert np.max(np.abs(got["sample_bary"] - bary)) <= 1.0 / 65535 + 1e-12
+    np.testing.assert_allclose(got["sample_bary"].sum(axis=1), 1.0, atol=1e-12)
+    assert got["sample_bary"].min() >= 0 and np.array_equal(got["other"], bary)
+    # data outside a quantizer's domain is kept exactly (never distorted by a lossy codec)
+    rec.write_record(path, {}, {"normals": normals * 2, "sample_bary": bary * 3}, KEY, kdf=FAST, force=True)
+    _, got = rec.read_record(path, KEY)
+    assert np.array_equal(got["normals"], normals * 2) and np.array_equal(got["sample_bary"], bary * 3)
+    rec.write_record(path, {}, arrays, KEY, kdf=FAST, codecs=None, force=True)  # everything lossless
+    assert np.array_equal(rec.read_record(path, KEY)[1]["normals"], normals)
+
+
+def test_kdf_parameters_are_stored_and_change_the_key_check(tmp_path):
+    a, b = tmp_path / "a.mmrec", tmp_path / "b.mmrec"
+    rec.write_record(a, HEADER, _arrays(), KEY, kdf=FAST)
+    rec.write_record(b, HEADER, _arrays(), KEY, kdf=keys.ScryptParams(n=2**11, r=8, p=1))
+    ia, ib = rec.inspect_record(a), rec.inspect_record(b)
+    assert ia["kdf"] == {"name": "scrypt", "n": 1024, "r": 8, "p": 1} and ib["kdf"]["n"] == 2048
+    assert ia["key_salt"] == ib["key_salt"] and ia["key_check"] != ib["key_check"]
+    assert rec.read_record(b, KEY)[0] == rec.read_record(a, KEY)[0]
+
+
+@pytest.mark.parametrize("model", ["spot.obj", "bunny-libigl.obj"])
+def test_compact_record_is_smaller_than_the_obj_and_reads_the_same_mark(tmp_path, model):
+    # regression (issue 15 item 10): a record was 1.3-6x the mesh file (spot: 858 kB against a 182 kB OBJ)
+    from conftest import shared_model
+    from meshmark.plugins import api
+    from meshmark.plugins.watermark.embed import WatermarkRecord
+    from meshmark.plugins.watermark.extract import extract_marks
+
+    path = shared_model(model)
+    marked = api.embed(path, key=KEY, message="ACME-0001", output=tmp_path / "m.obj", record=tmp_path / "m.mmrec")
+    size = (tmp_path / "m.mmrec").stat().st_size
+    assert size <= path.stat().st_size, (size, path.stat().st_size)
+    stored = WatermarkRecord(*rec.read_record(tmp_path / "m.mmrec", KEY))
+    for name in ("V", "F", "sample_face", "carriers", "amplitude", "weight"):  # stored exactly
+        assert np.array_equal(stored.arrays[name], marked.record.arrays[name]), name
+    V, F = marked.mesh.V, marked.mesh.F
+    in_memory = extract_marks(V, F, marked.record, KEY)
+    from_file = extract_marks(V, F, stored, KEY)
+    assert from_file.detected and from_file.message == "ACME-0001"
+    assert np.array_equal(from_file.bits_out, in_memory.bits_out)
+    assert abs(from_file.log10_p - in_memory.log10_p) <= 1e-3 * abs(in_memory.log10_p), (
+        from_file.log10_p, in_memory.log10_p)

@@ -55,25 +55,29 @@ Section contents (after LZMA2): unsigned LEB128 varints.
 * ``residual``: for each axis in turn (3 planes), per vertex, the residual integer minus the previous
   vertex's, zigzag.
 
-Reading checks the magic, version, lengths, CRC, header types and ranges, that sections lie inside the
-payload, that every stream inflates to exactly its declared ``raw_length`` (never more is inflated: no
-decompression bomb from a lying header), that varint streams hold exactly the expected number of values and
-that face indices are in range. Any failure raises :class:`CompressedFileError` (a ``ValueError``).
+Reading checks the magic, version, lengths, CRC, the header (at most 1 MiB of JSON nested at most 32
+levels; types; finite numbers in range: codes in [0, 1], centre and half extent below 1e290), that sections
+lie inside the payload, that each section's ``raw_length`` is possible for the counts (between one and five
+bytes per varint), and that the counts stay under the caps (:func:`inflation_caps`: at most
+``64 faces`` and ``32 vertices`` per byte of the file, and 4 M faces and 2 M vertices in all, unless
+``max_faces``/``max_vertices`` — ``meshmark decompress --max-faces N --max-vertices N`` — raise them) — all
+from the header, before anything is allocated or inflated; then that every stream inflates to exactly its
+declared ``raw_length`` (never more is inflated), that varint streams hold exactly the expected number of
+values, that face indices are in range and the decoded vertices finite. Any failure raises
+:class:`CompressedFileError` (a ``ValueError``).
 """
 
 from __future__ import annotations
 
 import json
 import lzma
-import os
 import struct
-import tempfile
 import time
 import zlib
 from pathlib import Path
 
 import numpy as np
-from meshmark.plugins.compress.decimate import decimate_mesh, unique_edges
+from meshmark.plugins.compress.decimate import decimate_mesh
 from meshmark.plugins.compress.mlff import (
     MLFFModel,
     denormalize_vertices,
@@ -81,10 +85,16 @@ from meshmark.plugins.compress.mlff import (
     load_model,
     normalize_vertices,
 )
+from meshmark.plugins.geometry import unique_edges
 from meshmark.plugins.mesh import as_mesh_arrays
+from meshmark.plugins.safejson import JsonLimitError, loads_bounded
 
 __all__ = [
     "CompressedFileError",
+    "InflationLimitError",
+    "inflation_caps",
+    "DEFAULT_MAX_FACES",
+    "DEFAULT_MAX_VERTICES",
     "MAGIC",
     "VERSION",
     "compress_mesh",
@@ -103,10 +113,47 @@ _PREFIX = struct.Struct("<8sHHIQI")
 _MAX_HEADER = 1 << 20
 _MAX_COUNT = (1 << 31) - 1
 _FILTERS = [{"id": lzma.FILTER_LZMA2, "preset": 6, "dict_size": 1 << 20}]
+_MAX_DEPTH = 32
+_MAX_MAGNITUDE = 1e290
+DEFAULT_MAX_FACES = 4_000_000
+DEFAULT_MAX_VERTICES = 2_000_000
+FACES_PER_BYTE = 64
+VERTICES_PER_BYTE = 32
 
 
 class CompressedFileError(ValueError):
     """A ``.mmz`` file is truncated, corrupt, of another version, or needs a model that is not loaded."""
+
+
+class InflationLimitError(CompressedFileError):
+    """A ``.mmz`` header announces more vertices or faces than the caps allow (a possible decompression bomb)."""
+
+
+def inflation_caps(file_bytes: int, *, max_faces: int | None = None, max_vertices: int | None = None) -> dict:
+    """The most faces and vertices a ``.mmz`` file of *file_bytes* bytes may decode to.
+
+    Parameters
+    ----------
+    file_bytes : int
+        Size of the whole file.
+    max_faces, max_vertices : int, optional
+        Explicit caps (the override for files known to be safe); when not given the cap is the smaller of
+        :data:`FACES_PER_BYTE` (:data:`VERTICES_PER_BYTE`) per byte of the file and :data:`DEFAULT_MAX_FACES`
+        (:data:`DEFAULT_MAX_VERTICES`). The compressor writes 0.3 faces per byte on the horse; 64 per byte
+        keeps a 9 kB file under 600 k faces (not the 20 M, 3.4 GB to decode, such a file can announce).
+
+    Returns ``{"faces": int, "vertices": int}``.
+    """
+    caps = {}
+    for name, given, per_byte, default in (("faces", max_faces, FACES_PER_BYTE, DEFAULT_MAX_FACES),
+                                           ("vertices", max_vertices, VERTICES_PER_BYTE, DEFAULT_MAX_VERTICES)):
+        if given is None:
+            caps[name] = min(default, per_byte * int(file_bytes))
+        elif isinstance(given, bool) or not isinstance(given, (int, np.integer)) or given < 1:
+            raise ValueError(f"max_{name} must be a positive integer, got {given!r}")
+        else:
+            caps[name] = int(given)
+    return caps
 
 
 # ------------------------------------------------------------------------------------------ varints
@@ -315,7 +362,7 @@ def compress_mesh(
         used[F.ravel()] = True
         remap = np.cumsum(used) - 1
         V2, F2 = V[used], remap[F]
-        n_edges = int(unique_edges(F2)[0].shape[0])
+        n_edges = int(unique_edges(F2).shape[0])
         decimation = {"face_ratio": 1.0, "faces_after": int(F.shape[0]), "edges_before": n_edges,
                       "edges_collapsed": 0, "edges_removed": 0, "final_edges": n_edges, "time_s": 0.0}
     else:
@@ -409,13 +456,35 @@ def _fail(msg: str):
     raise CompressedFileError(msg)
 
 
-def _check_floats(h: dict, key: str, length: int) -> list:
+def _check_floats(h: dict, key: str, length: int, lo: float = -_MAX_MAGNITUDE, hi: float = _MAX_MAGNITUDE) -> list:
     v = h.get(key)
-    if not isinstance(v, list) or len(v) != length or not all(isinstance(x, (int, float)) for x in v):
-        _fail(f"header field {key!r}: expected a list of {length} numbers, got {v!r}")
-    if not np.isfinite(np.asarray(v, float)).all():
-        _fail(f"header field {key!r}: expected finite numbers, got {v!r}")
+    if (not isinstance(v, list) or len(v) != length
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
+        _fail(f"header field {key!r}: expected a list of {length} numbers, got {v!r:.200}")
+    if not all(lo <= float(x) <= hi for x in v):  # False for NaN too
+        _fail(f"header field {key!r}: expected finite numbers in [{lo:g}, {hi:g}], got {v!r:.200} (corrupt file)")
     return [float(x) for x in v]
+
+
+def _check_raw_length(name: str, raw_length: int, count: int) -> None:
+    """A varint stream of *count* values holds between *count* and 5 * *count* bytes."""
+    if not count <= raw_length <= 5 * count:
+        _fail(f"section {name!r}: raw_length {raw_length} is impossible for {count} varints "
+              f"(between {count} and {5 * count} bytes; corrupt file)")
+
+
+def _check_caps(h: dict, file_bytes: int, max_faces: int | None, max_vertices: int | None) -> None:
+    caps = inflation_caps(file_bytes, max_faces=max_faces, max_vertices=max_vertices)
+    for name, flag in (("faces", "--max-faces"), ("vertices", "--max-vertices")):
+        n = h[f"n_{name}"]
+        if n > caps[name]:
+            given = max_faces if name == "faces" else max_vertices
+            why = (f"the cap given ({given})" if given is not None else
+                   f"the cap for a {file_bytes}-byte file (min({FACES_PER_BYTE if name == 'faces' else VERTICES_PER_BYTE}"
+                   f" per byte, {DEFAULT_MAX_FACES if name == 'faces' else DEFAULT_MAX_VERTICES}))")
+            raise InflationLimitError(
+                f"the file announces {n} {name}, more than {why} = {caps[name]}: a corrupt file or a decompression "
+                f"bomb; if you trust it, raise the cap ({flag} N on the command line, max_{name}=N in Python)")
 
 
 def _check_int(h: dict, key: str, lo: int, hi: int, where: str = "header") -> int:
@@ -426,7 +495,8 @@ def _check_int(h: dict, key: str, lo: int, hi: int, where: str = "header") -> in
 
 
 def read_header(data: bytes) -> tuple[dict, bytes]:
-    """Check the fixed prefix, CRC and header of ``.mmz`` bytes.
+    """Check the fixed prefix, CRC and header of ``.mmz`` bytes (not the inflation caps: see
+    :func:`decompress_mesh`).
 
     Returns
     -------
@@ -460,9 +530,9 @@ def read_header(data: bytes) -> tuple[dict, bytes]:
     if got != crc:
         _fail(f"checksum mismatch: CRC-32 {got:08x}, the file records {crc:08x} (corrupt file)")
     try:
-        h = json.loads(header_bytes.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CompressedFileError(f"header is not UTF-8 JSON: {exc}") from exc
+        h = loads_bounded(header_bytes, what="the .mmz header", max_bytes=_MAX_HEADER, max_depth=_MAX_DEPTH)
+    except JsonLimitError as exc:
+        raise CompressedFileError(str(exc)) from None
     if not isinstance(h, dict) or h.get("format") != "mmz":
         _fail("header: expected a JSON object with format 'mmz'")
     _check_int(h, "n_vertices", 3, _MAX_COUNT)
@@ -477,28 +547,32 @@ def read_header(data: bytes) -> tuple[dict, bytes]:
     if not isinstance(m, dict) or not isinstance(m.get("sha256"), str) or not isinstance(m.get("hidden"), int):
         _fail(f"header field 'model': expected {{name, sha256, hidden}}, got {m!r}")
     k = _check_int(m, "hidden", 1, 16, "header 'model'")
-    _check_floats(h, "code_min", k)
-    _check_floats(h, "code_max", k)
+    cmin = _check_floats(h, "code_min", k, 0.0, 1.0)  # sigmoid codes
+    cmax = _check_floats(h, "code_max", k, 0.0, 1.0)
+    if any(a > b for a, b in zip(cmin, cmax)):
+        _fail(f"header fields 'code_min' {cmin} and 'code_max' {cmax}: expected code_min <= code_max (corrupt file)")
     if not isinstance(h.get("face_ratio"), (int, float)) or not (0 < h["face_ratio"] <= 1):
         _fail(f"header field 'face_ratio': expected a number in (0, 1], got {h.get('face_ratio')!r}")
     sections = h.get("sections")
     needed = ["faces", "codes"] + (["residual"] if rb else [])
     if not isinstance(sections, dict) or sorted(sections) != sorted(needed):
         _fail(f"header field 'sections': expected {needed}, got {sorted(sections) if isinstance(sections, dict) else sections!r}")
+    counts = {"faces": 3 * h["n_faces"], "codes": k * h["n_vertices"], "residual": 3 * h["n_vertices"]}
     for name in needed:
         s = sections[name]
         if not isinstance(s, dict):
-            _fail(f"section {name!r}: expected {{offset, length, raw_length}}, got {s!r}")
+            _fail(f"section {name!r}: expected {{offset, length, raw_length}}, got {s!r:.200}")
         where = f"section {name!r}"
         off = _check_int(s, "offset", 0, plen, where)
         length = _check_int(s, "length", 0, plen, where)
-        _check_int(s, "raw_length", 0, 5 * 3 * _MAX_COUNT, where)
+        _check_raw_length(name, _check_int(s, "raw_length", 0, 5 * 3 * _MAX_COUNT, where), counts[name])
         if off + length > plen:
             _fail(f"section {name!r} ends at {off + length}, past the {plen}-byte payload")
     return h, payload
 
 
-def decompress_mesh(data: bytes, *, model: MLFFModel | str | Path | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+def decompress_mesh(data: bytes, *, model: MLFFModel | str | Path | None = None, max_faces: int | None = None,
+                    max_vertices: int | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
     """Decode ``.mmz`` bytes.
 
     Parameters
@@ -506,6 +580,9 @@ def decompress_mesh(data: bytes, *, model: MLFFModel | str | Path | None = None)
     data : bytes
     model : MLFFModel, str, Path or None
         The model the file was written with (default: the shipped model); its SHA-256 must match the header.
+    max_faces, max_vertices : int, optional
+        Raise (or lower) the caps on what the file may decode to (:func:`inflation_caps`); checked from the
+        header before anything is allocated or inflated.
 
     Returns
     -------
@@ -518,10 +595,12 @@ def decompress_mesh(data: bytes, *, model: MLFFModel | str | Path | None = None)
     Raises
     ------
     CompressedFileError
-        Truncated, corrupt or wrong-version data, or a model other than the one the file names.
+        Truncated, corrupt or wrong-version data, or a model other than the one the file names
+        (:class:`InflationLimitError` when the counts exceed the caps).
     """
     t0 = time.perf_counter()
     h, payload = read_header(data)
+    _check_caps(h, len(data), max_faces, max_vertices)
     mdl = _resolve_model(model)
     if mdl.sha256 != h["model"]["sha256"]:
         _fail(
@@ -544,7 +623,10 @@ def decompress_mesh(data: bytes, *, model: MLFFModel | str | Path | None = None)
     if h["residual_bits"]:
         Rq = np.cumsum(_unzigzag(_varint_decode(raw["residual"], n * 3, "residual")).reshape(3, n).T, axis=0)
         Vn = Vn + Rq * (2.0 / (1 << h["residual_bits"]))
-    V = denormalize_vertices(Vn, h["center"], h["half_extent"])
+    with np.errstate(over="ignore", invalid="ignore"):
+        V = denormalize_vertices(Vn, h["center"], h["half_extent"])
+    if not np.isfinite(V).all():
+        _fail("decoded vertices are not finite (corrupt codes or residual)")
     report = dict(h)
     report["bytes"] = len(data)
     report["decode_time_s"] = time.perf_counter() - t0
@@ -552,55 +634,19 @@ def decompress_mesh(data: bytes, *, model: MLFFModel | str | Path | None = None)
 
 
 # ------------------------------------------------------------------------------------------- files
-def _local_read(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Minimal OBJ / OFF reader (fallback while ``meshmark.plugins.io`` is absent)."""
-    text = path.read_text(encoding="utf-8", errors="replace")
-    ext = path.suffix.lower()
-    if ext == ".obj":
-        V, F = [], []
-        for line in text.splitlines():
-            parts = line.split()
-            if not parts:
-                continue
-            if parts[0] == "v":
-                V.append([float(x) for x in parts[1:4]])
-            elif parts[0] == "f":
-                idx = [int(p.split("/")[0]) for p in parts[1:]]
-                idx = [i - 1 if i > 0 else len(V) + i for i in idx]
-                F.extend([idx[0], idx[j], idx[j + 1]] for j in range(1, len(idx) - 1))
-        return np.asarray(V, float).reshape(-1, 3), np.asarray(F, np.int64).reshape(-1, 3)
-    if ext == ".off":
-        tokens = [ln.split("#")[0] for ln in text.splitlines()]
-        toks = " ".join(tokens).split()
-        if not toks or not toks[0].endswith("OFF"):
-            raise ValueError(f"{str(path)!r}: expected an OFF header, got {toks[:1]}")
-        nv, nf = int(toks[1]), int(toks[2])
-        pos = 4
-        V = np.asarray(toks[pos:pos + 3 * nv], float).reshape(nv, 3)
-        pos += 3 * nv
-        F = []
-        for _ in range(nf):
-            c = int(toks[pos])
-            idx = [int(x) for x in toks[pos + 1:pos + 1 + c]]
-            pos += 1 + c
-            F.extend([idx[0], idx[j], idx[j + 1]] for j in range(1, c - 1))
-        return V, np.asarray(F, np.int64).reshape(-1, 3)
-    raise ValueError(f"{str(path)!r}: the local reader knows .obj and .off, got {ext!r} (install plugins.io)")
-
-
 def read_mesh_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Read a mesh with :func:`plugins.io.read_mesh` when present, else a local OBJ/OFF reader."""
-    path = Path(path)
-    try:
-        from meshmark.plugins.io import read_mesh
-    except ImportError:
-        return as_mesh_arrays(*_local_read(path))
-    V, F, _ = read_mesh(path)
+    """Read a mesh file with :func:`meshmark.plugins.io.read_mesh` (any format it reads; imported here because
+    :mod:`meshmark.plugins.io` reads ``.mmz`` files through this module)."""
+    from meshmark.plugins.io import read_mesh
+
+    V, F, _ = read_mesh(Path(path))
     return V, F
 
 
-def write_mesh_file(path: str | Path, V: np.ndarray, F: np.ndarray, *, force: bool = False) -> Path:
-    """Write a mesh with :func:`plugins.io.write_mesh` when present, else a local OBJ writer."""
+def write_mesh_file(path: str | Path, V: np.ndarray, F: np.ndarray, *, force: bool = False, protect=()) -> Path:
+    """Write a mesh with :func:`plugins.io.write_mesh` when present, else a local OBJ writer.
+
+    *protect*: files never written, even with *force* (the input of the command)."""
     path = Path(path)
     try:
         from meshmark.plugins.io import write_mesh
@@ -609,23 +655,16 @@ def write_mesh_file(path: str | Path, V: np.ndarray, F: np.ndarray, *, force: bo
             raise ValueError(f"the local writer writes .obj only, got {path.suffix!r}") from None
         lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in np.asarray(V, float)]
         lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in np.asarray(F, np.int64)]
-        _atomic_bytes(path, ("\n".join(lines) + "\n").encode(), force=force)
+        _atomic_bytes(path, ("\n".join(lines) + "\n").encode(), force=force, protect=protect)
         return path
-    return write_mesh(path, V, F, force=force)
+    return write_mesh(path, V, F, force=force, protect=protect)
 
 
-def _atomic_bytes(path: Path, data: bytes, *, force: bool) -> None:
-    if path.exists() and not force:
-        raise FileExistsError(f"{str(path)!r} exists (pass force=True to replace it)")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=str(path.parent))
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+def _atomic_bytes(path: Path, data: bytes, *, force: bool, protect=()) -> None:
+    """Through meshmark's one atomic writer (mode 0644 minus the umask, never one of *protect*)."""
+    from meshmark.flow.files import write_file
+
+    write_file(path, data, force=force, inputs=tuple(protect))
 
 
 def compress_file(in_path: str | Path, out_path: str | Path, *, force: bool = False, **options) -> dict:
@@ -633,10 +672,13 @@ def compress_file(in_path: str | Path, out_path: str | Path, *, force: bool = Fa
 
     Returns the :func:`compress_mesh` report plus ``input_bytes`` and ``ratio_vs_input_file``.
     """
+    from meshmark.flow.files import check_output
+
     in_path, out_path = Path(in_path), Path(out_path)
+    check_output(out_path, force=force, inputs=(in_path,))  # before the work: never the input, even with force
     V, F = read_mesh_file(in_path)
     data, report = compress_mesh(V, F, **options)
-    _atomic_bytes(out_path, data, force=force)
+    _atomic_bytes(out_path, data, force=force, protect=(in_path,))
     report["input_bytes"] = in_path.stat().st_size
     report["ratio_vs_input_file"] = report["input_bytes"] / len(data)
     report["output"] = str(out_path)
@@ -644,10 +686,15 @@ def compress_file(in_path: str | Path, out_path: str | Path, *, force: bool = Fa
 
 
 def decompress_file(in_path: str | Path, out_path: str | Path, *, force: bool = False,
-                    model: MLFFModel | str | Path | None = None) -> dict:
-    """Decode a ``.mmz`` file and write the mesh (format by extension). Returns the decode report."""
+                    model: MLFFModel | str | Path | None = None, max_faces: int | None = None,
+                    max_vertices: int | None = None) -> dict:
+    """Decode a ``.mmz`` file (caps as :func:`decompress_mesh`) and write the mesh (format by extension).
+    Returns the decode report."""
+    from meshmark.flow.files import check_output
+
     in_path, out_path = Path(in_path), Path(out_path)
-    V, F, report = decompress_mesh(in_path.read_bytes(), model=model)
-    write_mesh_file(out_path, V, F, force=force)
+    check_output(out_path, force=force, inputs=(in_path,))  # before the work: never the input, even with force
+    V, F, report = decompress_mesh(in_path.read_bytes(), model=model, max_faces=max_faces, max_vertices=max_vertices)
+    write_mesh_file(out_path, V, F, force=force, protect=(in_path,))
     report["output"] = str(out_path)
     return report

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from meshmark.flow import Emit, StageContext, hookimpl, stage
+from meshmark.flow.files import check_output, write_file
 from meshmark.plugins.compress.decimate import decimate_mesh
 from meshmark.plugins.compress.mmz import compress_mesh, decompress_mesh
 from meshmark.plugins.mesh import Mesh
@@ -77,23 +78,29 @@ def write(mesh: Mesh, *, filename: str | None = None, face_ratio: float = 1.0, b
           residual_bits: int = 12, model: str | None = None, context: StageContext) -> Mesh:
     """Write the mesh as a ``.mmz`` file in the run folder (default ``<name>.mmz``; no further decimation).
 
-    Returns the mesh unchanged with ``meta["mmz_path"]`` and ``meta["compressed_bytes"]``.
+    Returns the mesh unchanged with ``meta["mmz_path"]`` and ``meta["compressed_bytes"]``. An existing file
+    is replaced only with ``--force``; an input of the run (the mesh's own file, any file a source read) never.
     """
-    data, report = compress_mesh(mesh.V, mesh.F, face_ratio=face_ratio, bits=bits, residual_bits=residual_bits,
-                                 model=model)
     path = context.output_path(filename or f"{mesh.name}.mmz")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    protect = (mesh.path,) if mesh.path else ()
+    check_output(path, force=context.force, inputs=protect)  # before the work
+    data, report = compress_mesh(mesh.V, mesh.F, face_ratio=face_ratio, bits=bits, residual_bits=residual_bits,
+                                 model=model)
+    write_file(path, data, force=context.force, inputs=protect)
     return mesh.replace(meta={"mmz_path": str(path), "compressed_bytes": len(data)})
 
 
 @stage("compress.decode", "mmz", source=True)
-def decode(*, path: str, model: str | None = None, context: StageContext):
-    """Read a ``.mmz`` file as the start of a pipeline (one mesh, key = file stem)."""
+def decode(*, path: str, model: str | None = None, max_faces: int | None = None, max_vertices: int | None = None,
+           context: StageContext):
+    """Read a ``.mmz`` file as the start of a pipeline (one mesh, key = file stem).
+
+    ``max_faces`` / ``max_vertices`` raise the caps on what the file may decode to (by default 64 faces and
+    32 vertices per byte of the file, at most 4 M faces and 2 M vertices: no decompression bomb).
+    """
     p = context.input_path(path)
-    V, F, report = decompress_mesh(Path(p).read_bytes(), model=model)
+    V, F, report = decompress_mesh(Path(p).read_bytes(), model=model, max_faces=max_faces, max_vertices=max_vertices)
     name = Path(p).stem
     yield Emit(Mesh(V, F, name=name, path=str(p), meta={"mmz": {k: report[k] for k in
                                                               ("n_vertices", "n_faces", "face_ratio", "model",

@@ -232,3 +232,154 @@ def test_key_check_differs_for_close_keys(marked):
     bits1 = np.unpackbits(np.frombuffer(bytes.fromhex(c1), np.uint8))
     bits2 = np.unpackbits(np.frombuffer(bytes.fromhex(c2), np.uint8))
     assert 80 < int((bits1 != bits2).sum()) < 176  # avalanche: about half of 256 bits
+
+
+# ------------------------------------------------------------------- issue 15: keys refused, key files, work factor
+@pytest.mark.parametrize("key", ["spot", "butterfly-lifting", "spread", "icosahedron"])
+def test_key_equal_to_a_record_word_is_accepted(tmp_path, key):
+    # regression (issue 15 item 4): "--key spot" on spot.obj was refused with
+    # "the record header contains the key itself"; a key is never stored, so any key is valid
+    from meshmark.plugins import api
+
+    V, F = sphere(3)
+    src = tmp_path / "spot.obj"
+    write_mesh(src, V, F)
+    marked = api.embed(src, key=key, message="hi", output=tmp_path / "m.ply", record=tmp_path / "m.mmrec")
+    assert marked.record.header["name"] == "spot"
+    header, _ = R.read_record(tmp_path / "m.mmrec", key)
+    found = api.extract(tmp_path / "m.ply", tmp_path / "m.mmrec", key=key)
+    assert found.detected and found.message == "hi"
+    data = (tmp_path / "m.mmrec").read_bytes()
+    assert data.count(key.encode()) == header_words(header).count(key)  # present only as the header's own words
+
+
+def header_words(header) -> list[str]:
+    return [w for w in json.dumps(header).replace('"', " ").replace(",", " ").replace(":", " ").split()]
+
+
+def _key_args(**kw):
+    import argparse
+
+    return argparse.Namespace(**{"key": None, "key_file": None, **kw})
+
+
+@pytest.mark.parametrize("content, key", [
+    ("  a key with spaces\t ", "  a key with spaces\t "),
+    ("  a key with spaces\t \n", "  a key with spaces\t "),
+    ("key\r\n", "key"),
+    ("key\n\n", "key\n"),
+    ("key\r", "key\r"),
+    (" \u00e9\u00df ", " \u00e9\u00df "),
+])
+def test_key_file_strips_only_one_final_newline(tmp_path, content, key):
+    # regression (issue 15 item 9): --key-file stripped all surrounding whitespace
+    from meshmark.plugins.commands import _key
+
+    path = tmp_path / "key.txt"
+    path.write_bytes(content.encode("utf-8"))
+    assert _key(_key_args(key_file=str(path))) == key
+
+
+def test_key_and_key_file_together_are_refused(tmp_path, monkeypatch):
+    from meshmark.plugins.commands import _key
+
+    path = tmp_path / "key.txt"
+    path.write_text("k", encoding="utf-8")
+    with pytest.raises(ValueError, match="--key or --key-file, not both"):
+        _key(_key_args(key="k", key_file=str(path)))
+    path.write_bytes(b"\n")
+    with pytest.raises(ValueError, match="empty key"):
+        _key(_key_args(key_file=str(path)))
+    path.write_bytes(b"\xff\xfe")
+    with pytest.raises(ValueError, match="not UTF-8"):
+        _key(_key_args(key_file=str(path)))
+    monkeypatch.setenv("MESHMARK_KEY", " env key ")
+    assert _key(_key_args()) == " env key "  # the environment variable is used as given
+
+
+def test_key_with_spaces_through_a_file_matches_the_same_key_on_the_command_line(tmp_path, marked_files):
+    mesh, _ = marked_files
+    V, F = sphere(3)
+    src = tmp_path / "in.obj"
+    write_mesh(src, V, F)
+    (tmp_path / "key.txt").write_text("  spaced key \n", encoding="utf-8")
+    proc = cli("embed", src, "-o", tmp_path / "m.ply", "--key-file", tmp_path / "key.txt", "--message", "hi")
+    assert proc.returncode == 0, proc.stderr
+    proc = cli("extract", tmp_path / "m.ply", "--record", tmp_path / "m.mmrec", "--key", "  spaced key ")
+    assert proc.returncode == 0 and "DETECTED" in proc.stdout, proc.stderr
+    proc = cli("extract", tmp_path / "m.ply", "--record", tmp_path / "m.mmrec", "--key", "spaced key")
+    assert_clean_error(proc, "key", code=2)
+    proc = cli("extract", mesh, "--record", tmp_path / "m.mmrec", "--key", "x", "--key-file", tmp_path / "key.txt")
+    assert_clean_error(proc, "not both", code=2)
+
+
+def test_help_warns_that_key_shows_in_the_process_list():
+    proc = cli("embed", "--help")
+    text = " ".join(proc.stdout.split())
+    assert "process list" in text and "--key-file" in text and "MESHMARK_KEY" in text
+
+
+def test_record_needs_one_scrypt_per_guess(marked, record_file):
+    # regression (issue 15 item 7): the key check was three HMACs of the raw key (50,000 guesses/s)
+    from meshmark.plugins.watermark import keys
+
+    info = R.inspect_record(record_file)
+    kdf = keys.ScryptParams.from_description(info["kdf"])
+    assert kdf.memory_bytes >= 64 << 20 and kdf.n >= 2**16
+    salt = bytes.fromhex(info["key_salt"])
+    assert info["key_check"] != keys.key_check(KEY, salt)  # the raw key no longer tests a guess
+    raw = hashlib.scrypt(KEY.encode(), salt=salt, n=kdf.n, r=kdf.r, p=kdf.p, maxmem=2**28, dklen=32)
+    assert info["key_check"] == keys.key_check(keys.StretchedKey(raw, salt, kdf), salt)
+    # the chips derive from the stretched key as well: the raw key's layout reads nothing
+    h = marked.record.header
+    assert h["kdf"] == info["kdf"] and h["key_check"] == keys.key_check(keys.StretchedKey(raw, salt, kdf), salt)
+
+
+def test_one_stretch_per_embed_and_per_extract(monkeypatch):
+    from meshmark.plugins import api
+    from meshmark.plugins.watermark import keys
+
+    calls = []
+    real = keys.hashlib.scrypt
+    monkeypatch.setattr(keys.hashlib, "scrypt", lambda *a, **kw: calls.append(1) or real(*a, **kw))
+    keys.clear_stretch_cache()
+    V, F = sphere(3)
+    marked = api.embed((V, F), key="cache test key", message="hi")
+    assert len(calls) == 1
+    found = api.extract((marked.mesh.V, marked.mesh.F), marked.record, key="cache test key")
+    assert found.detected and len(calls) == 1  # write + read + key check + chips: the cached stretch
+    keys.clear_stretch_cache()
+    api.extract((marked.mesh.V, marked.mesh.F), marked.record, key="cache test key")
+    assert len(calls) == 2
+
+
+def test_stretched_key_never_pickled_nor_shown(marked):
+    import pickle
+
+    from meshmark.plugins.watermark import keys
+
+    sk = keys.stretch_key(KEY, marked.record.salt)
+    assert KEY not in repr(sk) and sk._material.hex() not in repr(sk)
+    with pytest.raises(TypeError, match="cannot be pickled"):
+        pickle.dumps(sk)
+
+
+def test_version_1_watermark_record_still_extracts(tmp_path, monkeypatch):
+    # records written before the key stretching (format 1, chips from the raw key) are still read
+    from meshmark.plugins import api
+    from meshmark.plugins.watermark import embed as E
+
+    from tests.test_watermark_record import _version1_bytes
+
+    V, F = sphere(3)
+    with monkeypatch.context() as m:
+        m.setattr(E.keys, "stretch_key", lambda key, salt, *a: key)  # what embedding did before
+        marked = api.embed((V, F), key=KEY, message="old")
+    assert marked.record.header["kdf"] == "hkdf-sha256"
+    path = tmp_path / "old.mmrec"
+    path.write_bytes(_version1_bytes(marked.record.header, marked.record.arrays, KEY))
+    assert R.inspect_record(path)["version"] == 1
+    found = api.extract((marked.mesh.V, marked.mesh.F), path, key=KEY)
+    assert found.detected and found.message == "old"
+    with pytest.raises(R.WrongKeyError):
+        api.extract((marked.mesh.V, marked.mesh.F), path, key=KEY + "x")
