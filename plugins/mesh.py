@@ -25,6 +25,9 @@ class Mesh:
         Where it was read from, if anywhere.
     meta : dict
         Free-form facts gathered on the way (format, repairs, ...). Plain data only.
+    document : plugins.io.document.MeshDocument or None
+        The file this mesh was read from, kept whole (attributes, polygons, layout) so that ``io.write``
+        can write the same file back with only the positions changed; carried by :meth:`replace`.
     """
 
     V: np.ndarray
@@ -32,6 +35,7 @@ class Mesh:
     name: str = "mesh"
     path: str | None = None
     meta: dict = dataclasses.field(default_factory=dict)
+    document: object | None = dataclasses.field(default=None, repr=False, compare=False)
 
     def __post_init__(self):
         self.V, self.F = as_mesh_arrays(self.V, self.F)

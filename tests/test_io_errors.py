@@ -46,10 +46,10 @@ def test_missing_file_and_directory(tmp_path):
 
 
 def test_unknown_extension_lists_supported(tmp_path):
-    p = _write(tmp_path, "mesh.gltf", "x")
+    p = _write(tmp_path, "mesh.xyz", "x")
     err = _error(p)
     assert "expected a mesh file extension among .obj, .off, .ply, .stl" in err.message
-    assert "'.gltf'" in err.message
+    assert "'.xyz'" in err.message
     err = _error(_write(tmp_path, "noext", "x"))
     assert "got no extension" in err.message
 

@@ -317,6 +317,6 @@ def test_write_rejects_binary_for_text_formats(tmp_path, tetrahedron):
     with pytest.raises(ValueError, match="OBJ is a text format"):
         write_mesh(tmp_path / "t.obj", V, F, binary=True)
     with pytest.raises(MeshFormatError, match=r"\.obj, \.off, \.ply, \.stl"):
-        write_mesh(tmp_path / "t.glb", V, F)
+        write_mesh(tmp_path / "t.xyz", V, F)
     with pytest.raises(ValueError, match="F indexes vertices outside"):
         write_mesh(tmp_path / "t.ply", V, F + 1)

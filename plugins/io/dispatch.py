@@ -2,46 +2,49 @@
 
 from __future__ import annotations
 
+import gzip
+import io
 import os
+import zipfile
 from pathlib import Path
 
-from meshmark.plugins.io.common import MeshFormatError, atomic_write, finish_mesh
-from meshmark.plugins.io.obj import read_obj, write_obj
-from meshmark.plugins.io.off import read_off, write_off
-from meshmark.plugins.io.ply import read_ply, write_ply
-from meshmark.plugins.io.stl import read_stl, write_stl
+from meshmark.plugins.io.common import atomic_write
+from meshmark.plugins.io.document import DOCUMENT_EXTENSIONS, read_document, split_extension
+from meshmark.plugins.io.obj import write_obj
+from meshmark.plugins.io.off import write_off
+from meshmark.plugins.io.ply import write_ply
+from meshmark.plugins.io.stl import write_stl
+from meshmark.plugins.io.threemf import write_3mf
 from meshmark.plugins.mesh import as_mesh_arrays
 
 __all__ = ["read_mesh", "write_mesh", "SUPPORTED_EXTENSIONS", "format_of"]
 
-_READERS = {".obj": read_obj, ".off": read_off, ".ply": read_ply, ".stl": read_stl}
-SUPPORTED_EXTENSIONS = tuple(sorted(_READERS))
-_BINARY_CAPABLE = {".ply", ".stl"}
+
+SUPPORTED_EXTENSIONS = DOCUMENT_EXTENSIONS
+_BINARY_CAPABLE = {".ply", ".stl", ".glb", ".3mf"}
 
 
 def format_of(path) -> str:
-    """The lower-case extension of *path* (``".obj"``...), checked against :data:`SUPPORTED_EXTENSIONS`.
+    """The lower-case mesh extension of *path* (``".obj"``..., ``".obj"`` for ``a.obj.gz``).
 
     Raises
     ------
     MeshFormatError
         For any other extension, listing the supported ones.
     """
-    ext = Path(path).suffix.lower()
-    if ext not in _READERS:
-        shown = repr(Path(path).suffix) if Path(path).suffix else "no extension"
-        raise MeshFormatError(
-            f"expected a mesh file extension among {', '.join(SUPPORTED_EXTENSIONS)} (any case), got {shown}",
-            path=path,
-        )
+    ext, container = split_extension(path)
+    if container == "zip" and not ext:
+        inner = Path(Path(path).stem).suffix.lower()
+        ext = inner if inner in DOCUMENT_EXTENSIONS else ".ply"
     return ext
 
 
 def read_mesh(path: str | os.PathLike):
-    """Read a triangle mesh from an OBJ, PLY, OFF or STL file, chosen by extension (any case).
+    """Read a triangle mesh from an OBJ, PLY, OFF, STL, glTF/GLB or 3MF file (gzip or zip too), by extension.
 
     Vertex order and connectivity are kept exactly (polygons are fan-triangulated in place, STL corners
-    are merged when bit-identical, see :mod:`meshmark.plugins.io.stl`).
+    are merged when bit-identical, see :mod:`meshmark.plugins.io.stl`). :func:`plugins.io.read_document`
+    also keeps the whole file, to write it back with new positions.
 
     Parameters
     ----------
@@ -66,27 +69,8 @@ def read_mesh(path: str | os.PathLike):
         (a ``ValueError``) for an unknown extension or content that does not match the format; it carries
         ``path`` and, for text formats when known, ``line``.
     """
-    p = Path(path)
-    if p.is_dir():
-        raise FileNotFoundError(f"expected a mesh file, got a directory: {str(p)!r}")
-    if not p.exists():
-        raise FileNotFoundError(f"mesh file not found: {str(p)!r}")
-    ext = format_of(p)
-    data = p.read_bytes()
-    if not data:
-        raise MeshFormatError(f"expected a {ext[1:].upper()} mesh, got an empty file (0 bytes)", path=p)
-    try:
-        V, F, info = _READERS[ext](data, path=str(p))
-    except MeshFormatError:
-        raise
-    except (ValueError, IndexError, TypeError, OverflowError, UnicodeDecodeError) as exc:
-        raise MeshFormatError(f"expected a valid {ext[1:].upper()} file, parsing failed: {exc}", path=p) from exc
-    vlines = info.pop("_vertex_lines", None)
-    flines = info.pop("_face_lines", None)
-    V, F = finish_mesh(V, F, path=str(p), vertex_lines=vlines, face_lines=flines)
-    info["vertices"] = int(V.shape[0])
-    info["faces"] = int(F.shape[0])
-    return V, F, info
+    doc = read_document(path)
+    return doc.V, doc.F, doc.info
 
 
 def write_mesh(path: str | os.PathLike, V, F, *, binary: bool | None = None, force: bool = False,
@@ -99,7 +83,8 @@ def write_mesh(path: str | os.PathLike, V, F, *, binary: bool | None = None, for
     Parameters
     ----------
     path : str or path-like
-        ``.obj``, ``.ply``, ``.off`` or ``.stl`` (any case).
+        ``.obj``, ``.ply``, ``.off``, ``.stl``, ``.glb``, ``.gltf`` or ``.3mf`` (any case), optionally
+        ``.gz`` (gzip) or ``.zip`` (an archive holding the mesh).
     V : (n, 3) float
     F : (m, 3) int
     binary : bool or None
@@ -130,14 +115,35 @@ def write_mesh(path: str | os.PathLike, V, F, *, binary: bool | None = None, for
         raise ValueError(f"{ext[1:].upper()} is a text format: expected binary=None or False, got True")
     use_binary = True if binary is None else bool(binary)
 
-    def write(fh):
+    container = split_extension(path)[1]
+
+    def body(fh):
         if ext == ".obj":
             write_obj(fh, V, F)
         elif ext == ".off":
             write_off(fh, V, F)
         elif ext == ".ply":
             write_ply(fh, V, F, binary=use_binary)
-        else:
+        elif ext == ".stl":
             write_stl(fh, V, F, binary=use_binary)
+        elif ext in (".glb", ".gltf"):
+            from meshmark.plugins.io.gltf import write_gltf
+
+            write_gltf(fh, V, F, binary=ext == ".glb")
+        else:
+            write_3mf(fh, V, F)
+
+    def write(fh):
+        if container is None:
+            body(fh)
+            return
+        buf = io.BytesIO()
+        body(buf)
+        if container == "gzip":
+            fh.write(gzip.compress(buf.getvalue(), mtime=0))
+            return
+        member = Path(path).stem if Path(Path(path).stem).suffix.lower() == ext else Path(path).stem + ext
+        with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            zf.writestr(member, buf.getvalue())
 
     return atomic_write(path, write, force=force, protect=protect)

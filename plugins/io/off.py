@@ -6,7 +6,8 @@ Reading
     anywhere; blank lines are skipped. Polygons are fan-triangulated. ``COFF``, ``NOFF``, ``CNOFF``,
     ``STOFF`` (colours, normals, texture coordinates per vertex) are read for positions only, with a
     warning. ``4OFF``, ``nOFF`` (other dimensions) and ``OFF BINARY`` are refused with a clear message.
-    Records are read one per line.
+    Vertex records are one per line; a face record may span several lines (its indices continued on the
+    next lines); values after the needed ones on a face record's last line (colours) belong to it.
 Writing
     ``OFF``, ``nv nf 0``, vertices with shortest round-trip float repr, ``3 a b c`` faces.
 """
@@ -24,8 +25,9 @@ from meshmark.plugins.io.common import (
     parse_numbers,
     token_table,
 )
+from meshmark.plugins.io.textpatch import TextLayout, patch_numbers
 
-__all__ = ["read_off", "write_off"]
+__all__ = ["read_off", "write_off", "render_off_document"]
 
 _COMMENT = re.compile(rb"#[^\n]*")
 _VARIANTS = {"OFF", "COFF", "NOFF", "CNOFF", "STOFF", "STCOFF", "STNOFF", "STCNOFF"}
@@ -86,6 +88,8 @@ def read_off(data: bytes, *, path=None):
         raise MeshFormatError(f"expected non-negative counts, got nv={nv} nf={nf}", path=path, line=counts_line)
     body = lines[pos + 1:]
     body_no = line_no[pos + 1:]
+    if not _one_record_per_line(body, nv, nf):
+        body, body_no = _group_records(body, body_no, nv, nf)
     if nv + nf > len(body):
         raise MeshFormatError(
             f"truncated OFF: the counts promise {nv} vertex and {nf} face lines, the file has "
@@ -158,7 +162,79 @@ def read_off(data: bytes, *, path=None):
     if V.shape[0] and not np.isfinite(V).all():
         k = int(np.flatnonzero(~np.isfinite(V).all(axis=1))[0])
         raise MeshFormatError(f"expected finite coordinates, got {V[k].tolist()}", path=path, line=int(vno[k]))
-    return V, F, {"format": "off", "encoding": "ascii", "polygons": n_poly, "warnings": warnings}
+    face_polygon = (np.repeat(np.arange(nf, dtype=np.int64), n - 2) if n_poly else np.arange(F.shape[0]))
+    return V, F, {"format": "off", "encoding": "ascii", "polygons": n_poly, "warnings": warnings,
+                  "keyword": word if word in _VARIANTS else "", "_face_polygon": face_polygon,
+                  "_state": {"vertex_lines": np.asarray(vno, dtype=np.int64),
+                             "keyword": word if word in _VARIANTS else ""}}
+
+
+def _one_record_per_line(body, nv, nf) -> bool:
+    """Whether every face line holds its ``n`` indices (vertex records are always one per line)."""
+    if len(body) < nv + nf:
+        return False
+    for ln in body[nv:nv + nf]:
+        head, _, rest = ln.partition(b" ")
+        if not head.isdigit() or rest.count(b" ") + 1 < int(head) or not rest:
+            return False
+    return True
+
+
+def _group_records(body, body_no, nv, nf):
+    """Join lines into records: a vertex record is one line; a face record takes lines until it has its
+    count and that many indices (faces spanning several lines). Values after the last needed one on a
+    record's last line (colours) stay with the record."""
+    records, numbers, i = [], [], 0
+    for r in range(nv + nf):
+        if i >= len(body):
+            break
+        start, toks = i, body[i].split(b" ")
+        need = 1
+        if r >= nv and toks[0].isdigit():
+            need = int(toks[0]) + 1
+        i += 1
+        while len(toks) < need and i < len(body):
+            toks += body[i].split(b" ")
+            i += 1
+        records.append(b" ".join(toks))
+        numbers.append(body_no[start])
+    records += body[i:]
+    numbers = np.concatenate([np.asarray(numbers, dtype=np.int64), np.asarray(body_no[i:], dtype=np.int64)])
+    return records, numbers
+
+
+def render_off_document(data: bytes, V_old: np.ndarray, V_new: np.ndarray, *, F: np.ndarray, state: dict,
+                        recompute_normals: bool = False) -> bytes:
+    """The OFF file *data* with its vertex coordinates set to ``V_new``; every other byte is kept.
+
+    Comments, blank lines, colours, normals and texture coordinates of the ``COFF``/``NOFF``/``STOFF``
+    variants, and face records stay as written. With *recompute_normals*, a ``NOFF`` file's vertex normals
+    are recomputed from the new positions.
+
+    Parameters
+    ----------
+    data : bytes
+    V_old, V_new : (n, 3) float64
+    F : (m, 3) int64
+        The triangles as read.
+    state : dict
+        ``vertex_lines`` (1-based line of each vertex record) and ``keyword`` from :func:`read_off`.
+    """
+    layout = TextLayout(data, comment=b"#")
+    rows = np.asarray(state["vertex_lines"], dtype=np.int64) - 1
+    first = np.searchsorted(layout.token_begin, layout.starts[rows])
+    ncol = 6 if recompute_normals and "N" in state.get("keyword", "").replace("OFF", "") else 3
+    k = first[:, None] + np.arange(ncol)
+    if k.size and k.max() >= layout.token_begin.size:
+        raise MeshFormatError("expected every OFF vertex record to hold its coordinates in the kept text")
+    begin, end = layout.token_begin[k], layout.token_end[k]
+    old, new = V_old, V_new
+    if ncol == 6:
+        from meshmark.plugins.io.ply_document import vertex_normals
+
+        old = np.hstack([V_old, layout.values(begin[:, 3:], end[:, 3:])])
+        new = np.hstack([V_new, vertex_normals(V_new, F)])
+    return patch_numbers(data, begin, end, old, new)
 
 
 def write_off(fh, V: np.ndarray, F: np.ndarray) -> None:

@@ -3,14 +3,17 @@
 Reading
     The header is parsed into elements and properties (scalar or ``list``). ``vertex`` ``x, y, z`` may have
     any numeric type; other vertex properties are skipped. ``face`` ``vertex_indices`` (or ``vertex_index``)
-    may use any count and index types; polygons are fan-triangulated; other face properties and other
-    elements are skipped. Binary elements without lists, and list elements whose lists all have the same
+    may use any count and index types; polygons are fan-triangulated; without a ``face`` element,
+    ``tristrips`` ``vertex_indices`` strips (``-1`` restarts a strip) are unrolled into triangles; other
+    face properties and other elements are skipped. Data beyond the declared counts is reported in the
+    warnings (lines for ASCII, bytes for binary), as the OFF reader does. Binary elements without lists, and list elements whose lists all have the same
     length (all triangles), are read with one numpy structured dtype; only mixed polygon sizes fall back to a
     per-record loop. The file size is checked against what the header promises before anything is
     allocated.
 Writing
     ``binary_little_endian`` by default: ``double x, y, z`` and ``list uchar int vertex_indices``
     (``uint`` when there are 2**31 or more vertices); ``ascii`` with shortest round-trip float repr.
+    Writing a file back with new positions, everything else kept: :mod:`meshmark.plugins.io.ply_document`.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import struct
 import numpy as np
 from meshmark.plugins.io.common import MeshFormatError, fan_triangulate, fromstring_numbers, parse_numbers
 
-__all__ = ["read_ply", "write_ply", "PLY_TYPES"]
+__all__ = ["read_ply", "write_ply", "strip_triangles", "PLY_TYPES"]
 
 PLY_TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
@@ -154,6 +157,8 @@ def read_ply(data: bytes, *, path=None):
             raise MeshFormatError(f"expected a scalar vertex property {axis!r}, got a list", path=path,
                                   line=vertex.line)
     face = next((e for e in elements if e.name == "face"), None)
+    if face is None:  # triangle strips instead of faces
+        face = next((e for e in elements if e.name == "tristrips"), None)
     face_prop = None
     if face is not None:
         face_prop = next((face.prop(n) for n in _FACE_LISTS if face.prop(n) is not None), None)
@@ -165,7 +170,7 @@ def read_ply(data: bytes, *, path=None):
             raise MeshFormatError("expected integer face vertex indices, got a float type", path=path,
                                   line=face.line)
     warnings = []
-    skipped = [e.name for e in elements if e.name not in ("vertex", "face")]
+    skipped = [e.name for e in elements if e is not vertex and e is not face]
     if skipped:
         warnings.append(f"ignored elements {skipped}")
     extra_v = [p.name for p in vertex.properties if p.name not in ("x", "y", "z")]
@@ -174,13 +179,25 @@ def read_ply(data: bytes, *, path=None):
     if extra_v:
         info["skipped_vertex_properties"] = extra_v
     if encoding == "ascii":
-        V, corners, counts, face_lines, vlines = _read_ascii(data, body_start, header_lines, elements, vertex,
-                                                             face, face_prop, path)
+        V, corners, counts, face_lines, vlines, extra = _read_ascii(data, body_start, header_lines, elements,
+                                                                    vertex, face, face_prop, path)
+        if extra:
+            warnings.append(f"ignored {extra} non-empty lines after the last declared element (the header "
+                            f"promises {', '.join(f'{e.count} {e.name}' for e in elements)})")
     else:
         order = "<" if encoding == "binary_little_endian" else ">"
-        V, corners, counts = _read_binary(data, body_start, elements, vertex, face, face_prop, order, path)
+        V, corners, counts, extra = _read_binary(data, body_start, elements, vertex, face, face_prop, order, path)
         face_lines = vlines = None
-    F, n_poly = _faces(corners, counts, path, face_lines)
+        if extra:
+            warnings.append(f"ignored {extra} bytes after the last declared element (the header promises "
+                            f"{', '.join(f'{e.count} {e.name}' for e in elements)})")
+    if face is not None and face.name == "tristrips":
+        F, face_polygon = strip_triangles(corners, counts)
+        n_poly, face_lines = 0, None
+        warnings.append(f"unrolled {int(counts.size)} triangle strips into {F.shape[0]} triangles")
+    else:
+        F, n_poly = _faces(corners, counts, path, face_lines)
+        face_polygon = np.repeat(np.arange(counts.size, dtype=np.int64), np.maximum(counts - 2, 0))
     if n_poly:
         warnings.append(f"triangulated {n_poly} polygons")
     if face is None:
@@ -188,7 +205,46 @@ def read_ply(data: bytes, *, path=None):
     info["polygons"] = n_poly
     info["_vertex_lines"] = vlines
     info["_face_lines"] = None if face_lines is None else np.repeat(face_lines, np.maximum(counts - 2, 0))
+    info["_face_polygon"] = face_polygon
     return V, F, info
+
+
+def strip_triangles(corners: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unroll PLY triangle strips (``tristrips`` lists, ``-1`` restarts a strip) into triangles.
+
+    Triangle ``k`` of a strip is ``(s_k, s_k+1, s_k+2)`` for even ``k`` and ``(s_k+1, s_k, s_k+2)`` for odd
+    ``k`` (alternate winding). Degenerate triangles (a repeated vertex, used to stitch strips) are dropped.
+
+    Parameters
+    ----------
+    corners : (t,) int64
+        All list entries, list after list.
+    counts : (k,) int64
+        Length of each list.
+
+    Returns
+    -------
+    F : (m, 3) int64
+    strip : (m,) int64
+        The list (PLY record) each triangle came from.
+    """
+    corners = np.asarray(corners, dtype=np.int64)
+    record = np.repeat(np.arange(counts.size, dtype=np.int64), counts)
+    # a new strip starts at each record and after each -1; a strip's position restarts there
+    boundary = np.ones(corners.size, dtype=bool)
+    if corners.size:
+        boundary[1:] = (record[1:] != record[:-1]) | (corners[:-1] < 0)
+    strip_id = np.cumsum(boundary) - 1
+    first = np.flatnonzero(boundary)
+    pos = np.arange(corners.size) - first[strip_id]
+    a = np.arange(max(corners.size - 2, 0))
+    ok = (strip_id[a] == strip_id[a + 2]) & (corners[a] >= 0) & (corners[a + 1] >= 0) & (corners[a + 2] >= 0)
+    a = a[ok]
+    odd = pos[a] % 2 == 1
+    F = np.stack([np.where(odd, corners[a + 1], corners[a]), np.where(odd, corners[a], corners[a + 1]),
+                  corners[a + 2]], axis=1)
+    keep = (F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 0] != F[:, 2])
+    return F[keep], record[a][keep]
 
 
 def _faces(corners, counts, path, face_lines):
@@ -226,8 +282,6 @@ def _read_binary(data, start, elements, vertex, face, face_prop, order, path):
     offset = 0
     V = corners = counts = None
     for elem in elements:
-        if V is not None and (face is None or counts is not None):
-            break  # what follows the vertex and face elements is not needed
         if not any(p.is_list for p in elem.properties):  # (a face element always has its list)
             dt = _scalar_dtype(elem, order)
             if elem is vertex:
@@ -244,7 +298,7 @@ def _read_binary(data, start, elements, vertex, face, face_prop, order, path):
             V = np.stack([cols[a].astype(np.float64) for a in "xyz"], axis=1)
     if face is None:
         corners, counts = np.zeros(0, np.int64), np.zeros(0, np.int64)
-    return V, corners, counts
+    return V, corners, counts, total - offset
 
 
 def _read_list_element(buf, offset, elem, order, path, want=None):
@@ -403,7 +457,8 @@ def _read_ascii(data, start, header_lines, elements, vertex, face, face_prop, pa
             corners, counts = _ascii_faces(recs, elem, face_prop, line_no, path)
     if face is None:
         corners, counts = np.zeros(0, np.int64), np.zeros(0, np.int64)
-    return V, corners, counts, face_lines, vlines
+    extra = sum(1 for i in rec_lines[need:] if lines[i].strip())
+    return V, corners, counts, face_lines, vlines, extra
 
 
 def _has_blank_line(text: bytes) -> bool:

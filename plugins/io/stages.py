@@ -8,8 +8,10 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from meshmark.flow import Emit, StageContext, hookimpl, stage
-from meshmark.plugins.io.common import atomic_write
-from meshmark.plugins.io.dispatch import SUPPORTED_EXTENSIONS, read_mesh, write_mesh
+from meshmark.flow.templates import format_template
+from meshmark.plugins.io.common import MeshFormatError, atomic_write
+from meshmark.plugins.io.dispatch import SUPPORTED_EXTENSIONS, write_mesh
+from meshmark.plugins.io.document import document_fits, read_document, split_extension, write_document
 from meshmark.plugins.io.synthetic import synthetic_shape
 from meshmark.plugins.mesh import Mesh
 
@@ -69,7 +71,10 @@ COMPRESSED = ".mmz"  # meshmark's compressed format (plugins.compress.mmz)
 
 @stage("io.read", "default", source=True)
 def read_meshes(*, paths: list[str], context: StageContext) -> Iterator[Emit]:
-    """Read meshes from OBJ, PLY, OFF or STL files, one at a time.
+    """Read meshes from OBJ, PLY, OFF, STL, glTF/GLB or 3MF files (gzip or zip too), one at a time.
+
+    Each mesh carries its file whole (``Mesh.document``), so that ``io.write`` can give the same file
+    back with only the positions changed.
 
     The entry ``synthetic`` (or ``synthetic:LEVEL``) is meshmark's built-in test shape (level 6:
     40,962 vertices), so every pipeline runs without external data. ``.mmz`` files (meshmark's
@@ -85,6 +90,8 @@ def read_meshes(*, paths: list[str], context: StageContext) -> Iterator[Emit]:
     builtin = {i: p for i, p in enumerate(paths) if _synthetic_level(p, context) is not None}
     rest = [p for p in paths if p not in builtin.values()]
     files = _expand(rest, context) if rest or not builtin else []
+    for f in files:  # all of them before the first item: a writer downstream never replaces a later input
+        context.register_input(f)
     used: set[str] = set()
     for entry in builtin.values():
         level = _synthetic_level(entry, context)
@@ -96,7 +103,7 @@ def read_meshes(*, paths: list[str], context: StageContext) -> Iterator[Emit]:
         used.add(key)
         yield Emit(Mesh(V, F, name="synthetic", meta={"format": "synthetic", "level": level}), key=key)
     for f in files:
-        stem = f.stem
+        stem = f.stem if f.suffix.lower() not in (".gz", ".zip") else Path(f.stem).stem
         key, i = stem, 1
         while key in used:
             i += 1
@@ -107,14 +114,16 @@ def read_meshes(*, paths: list[str], context: StageContext) -> Iterator[Emit]:
 
             V, F, report = decompress_mesh(f.read_bytes())
             info = {"format": "mmz", "encoding": "meshmark-compressed", "warnings": []}
+            document = None
         else:
-            V, F, info = read_mesh(f)
+            document = read_document(f)
+            V, F, info = document.V, document.F, document.info
         for w in info["warnings"]:
             context.warn(f"{f.name}: {w}")
         meta = {"format": info["format"], "encoding": info["encoding"]}
         if info["warnings"]:
             meta["read_warnings"] = list(info["warnings"])
-        yield Emit(Mesh(V, F, name=stem, path=str(f), meta=meta), key=key)
+        yield Emit(Mesh(V, F, name=stem, path=str(f), meta=meta, document=document), key=key)
 
 
 @stage("io.synthetic", "default", source=True)
@@ -134,26 +143,35 @@ def synthetic(*, count: int = 1, level: int = 5, seed: int = 0) -> Iterator[Emit
 
 
 @stage("io.write", "default")
-def write(mesh: Mesh, *, path: str = "{name}.ply", binary: bool = True, context: StageContext) -> Mesh:
+def write(mesh: Mesh, *, path: str = "{name}.ply", binary: bool = True, keep_file: bool = True,
+          recompute_normals: bool = False, context: StageContext) -> Mesh:
     """Write the mesh into the run folder and pass it on with ``meta["written"]``.
 
     ``path`` is a template with ``{name}`` (the mesh name) and ``{key}`` (the lineage key, ``/`` replaced
-    by ``_``); its extension picks the format (``.ply``, ``.obj``, ``.off``, ``.stl``). ``binary`` applies
-    to PLY and STL (OBJ and OFF are text). Existing files are replaced only with ``--force``; the mesh's
-    own input file is never overwritten.
+    by ``_``); its extension picks the format (``.obj``, ``.off``, ``.ply``, ``.stl``, ``.glb``, ``.gltf``,
+    ``.3mf``, ``.mmz``; ``.gz`` after it compresses, ``.zip`` archives). When the mesh was read from a file
+    of the same format and only its positions changed (same vertex count and triangles, as ``embed``
+    gives), the input's own file is written back with only the positions changed (``keep_file``: UVs,
+    normals, colours, materials, groups, polygons, layout and encoding kept; ``binary`` is then ignored);
+    ``recompute_normals`` also recomputes its stored normals. Otherwise a plain mesh is written: ``binary``
+    applies to PLY and STL (OBJ and OFF are text). Existing files are replaced only with ``--force``; the
+    mesh's own input file is never overwritten.
     """
     try:
-        name = path.format(name=mesh.name, key=context.key.replace("/", "_"))
+        name = format_template(path, {"name": mesh.name, "key": context.key.replace("/", "_")}, what="path")
     except (KeyError, IndexError, ValueError) as exc:
         raise ValueError(
             f"node {context.node!r}: path template {path!r} may use only {{name}} and {{key}}: {exc}"
         ) from None
     suffix = Path(name).suffix.lower()
-    if suffix not in SUPPORTED_EXTENSIONS + (COMPRESSED,):
-        raise ValueError(
-            f"node {context.node!r}: expected a path ending in {', '.join(SUPPORTED_EXTENSIONS + (COMPRESSED,))}, "
-            f"got {name!r}"
-        )
+    if suffix != COMPRESSED:
+        try:
+            ext, container = split_extension(name)
+        except MeshFormatError:
+            raise ValueError(
+                f"node {context.node!r}: expected a path ending in "
+                f"{', '.join(SUPPORTED_EXTENSIONS + (COMPRESSED,))} (optionally + .gz), or .zip, got {name!r}"
+            ) from None
     target = context.output_path(name)
     root = Path(context.run_dir).resolve()
     if root == target.parent or root in target.parent.parents:
@@ -165,10 +183,31 @@ def write(mesh: Mesh, *, path: str = "{name}.ply", binary: bool = True, context:
 
         data, _ = compress_mesh(mesh.V, mesh.F, face_ratio=1.0)
         atomic_write(target, lambda fh: fh.write(data), force=context.force, protect=protect)
-    else:
-        write_mesh(target, mesh.V, mesh.F, binary=binary if suffix in (".ply", ".stl") else None,
-                   force=context.force, protect=protect)
-    return mesh.replace(meta={"written": str(target)})
+        return mesh.replace(meta={"written": str(target)})
+    if _write_document(mesh, target, ext or None, container, keep_file, recompute_normals, protect, context):
+        return mesh.replace(meta={"written": str(target), "kept_file": True})
+    write_mesh(target, mesh.V, mesh.F, binary=binary if ext in (".ply", ".stl") else None,
+               force=context.force, protect=protect)
+    return mesh.replace(meta={"written": str(target), "kept_file": False})
+
+
+def _write_document(mesh: Mesh, target: Path, ext, container, keep_file, recompute_normals, protect,
+                    context) -> bool:
+    """Write the mesh's own file back with its new positions when it fits; False when a plain mesh is due."""
+    doc = mesh.document
+    if not keep_file or doc is None or (ext or doc.extension) != doc.extension:
+        return False
+    if not document_fits(doc, mesh.V, mesh.F):
+        context.warn(f"{target.name}: the mesh's vertices or triangles differ from its input file "
+                     f"({doc.V.shape[0]} vertices, {doc.F.shape[0]} triangles): writing a plain mesh")
+        return False
+    try:
+        write_document(target, doc, mesh.V, recompute_normals=recompute_normals, force=context.force,
+                       protect=protect)
+    except MeshFormatError as exc:
+        context.warn(f"{target.name}: cannot write the input file back ({exc.message}): writing a plain mesh")
+        return False
+    return True
 
 
 @hookimpl

@@ -13,6 +13,9 @@ Precision
     Binary STL is float32: a round trip moves each coordinate by at most half a float32 ulp (relative error
     <= 2**-24; the tests use ``rtol=6e-8``). Distinct float64 vertices that round to the same float32
     position merge. ASCII STL written here keeps the float64 shortest repr, so it is exact.
+Writing back (:func:`render_stl_document`)
+    Each facet's corners get the new positions of their merged vertices; the binary header, facet count,
+    stored normals (unless recomputed) and attribute bytes, or the ASCII solid names and layout, are kept.
 """
 
 from __future__ import annotations
@@ -21,8 +24,9 @@ import re
 
 import numpy as np
 from meshmark.plugins.io.common import MeshFormatError, fromstring_numbers, normalize_text, parse_numbers
+from meshmark.plugins.io.textpatch import TextLayout, patch_numbers
 
-__all__ = ["read_stl", "write_stl", "merge_identical_corners", "is_binary_stl"]
+__all__ = ["read_stl", "write_stl", "merge_identical_corners", "is_binary_stl", "render_stl_document"]
 
 _RECORD = np.dtype([("normal", "<f4", (3,)), ("corners", "<f4", (3, 3)), ("attribute", "<u2")])
 _VERTEX = re.compile(rb"^vertex (\S+ \S+ \S+)$", re.M)
@@ -141,9 +145,9 @@ def _read_ascii(data, path):
 
 
 def _facet_normals(V, F):
-    N = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    length = np.linalg.norm(N, axis=1, keepdims=True)
-    return np.divide(N, length, out=np.zeros_like(N), where=length > 0)
+    from meshmark.plugins.geometry import face_normals
+
+    return face_normals(V, F)
 
 
 def write_stl(fh, V: np.ndarray, F: np.ndarray, *, binary: bool = True) -> None:
@@ -167,3 +171,59 @@ def write_stl(fh, V: np.ndarray, F: np.ndarray, *, binary: bool = True) -> None:
              "vertex {!r} {!r} {!r}\nendloop\nendfacet").format
     out = ["solid meshmark", *[facet(*r) for r in rows], "endsolid meshmark\n"]
     fh.write("\n".join(out).encode())
+
+
+def render_stl_document(data: bytes, V_old: np.ndarray, V_new: np.ndarray, F: np.ndarray, *,
+                        recompute_normals: bool = False) -> bytes:
+    """The STL file *data* with each facet's corners moved to the new positions of their merged vertices.
+
+    Binary: the 80-byte header, the facet count, each facet's normal (unless *recompute_normals*) and its
+    2 attribute bytes are kept; corners are written as float32. ASCII: only the ``vertex`` coordinate text
+    changes (and the ``facet normal`` text of moved facets with *recompute_normals*); the solid names,
+    blanks and line endings stay. Corners whose position did not change keep their bytes.
+
+    Parameters
+    ----------
+    data : bytes
+    V_old, V_new : (n, 3) float64
+        The merged vertices as read, and their new positions.
+    F : (m, 3) int64
+        The facets as read (facet ``k`` is record ``k``).
+    """
+    old = V_old[F]
+    new = V_new[F]
+    if is_binary_stl(data):
+        out = bytearray(data)
+        rec = np.frombuffer(out, dtype=_RECORD, count=F.shape[0], offset=84)
+        with np.errstate(over="ignore"):
+            new32 = new.astype(np.float32)
+        if not np.isfinite(new32).all():
+            raise ValueError("new positions exceed the float32 range of binary STL (|x| > 3.4e38)")
+        changed = old != new
+        corners = rec["corners"]
+        corners[changed] = new32[changed]
+        if recompute_normals:
+            moved = changed.any(axis=(1, 2))
+            P = corners[moved].astype(np.float64)
+            rec["normal"][moved] = _facet_normals(P.reshape(-1, 3), np.arange(3 * P.shape[0]).reshape(-1, 3))
+        return bytes(out)
+    layout = TextLayout(data)
+    rows = layout.lines_starting_with(b"vertex")
+    begin, end = layout.spans(rows, 1, 3)
+    if rows.size != 3 * F.shape[0]:
+        raise MeshFormatError(f"expected {3 * F.shape[0]} 'vertex' lines in the kept STL text, found {rows.size}")
+    begin_all, end_all = [begin], [end]
+    old_all, new_all = [old.reshape(-1, 3)], [new.reshape(-1, 3)]
+    if recompute_normals:
+        facets = layout.lines_starting_with(b"facet")
+        nb, ne = layout.spans(facets, 2, 3)
+        N_old = layout.values(nb, ne)
+        moved = (old != new).any(axis=(1, 2))
+        N_new = N_old.copy()
+        N_new[moved] = _facet_normals(V_new, F[moved])
+        begin_all.append(nb)
+        end_all.append(ne)
+        old_all.append(N_old)
+        new_all.append(N_new)
+    return patch_numbers(data, np.concatenate(begin_all), np.concatenate(end_all), np.concatenate(old_all),
+                         np.concatenate(new_all))
