@@ -1,8 +1,10 @@
 pipeline: embed
 description: >
-  Mark one mesh with a keyed watermark: prepare, map to the sphere, sample, Butterfly lifting
-  wavelets (3 levels), spread-spectrum embedding along the normals, back onto the input's own
-  vertices; writes the marked mesh and its record. What `meshmark embed` runs.
+  Mark one mesh with a keyed watermark: prepare, choose the carrier domain (domain auto: the
+  sphere -- spherical map, sampling, Butterfly lifting wavelets, 3 levels -- for one closed
+  genus-0 part, else the spectral domain for any topology), spread-spectrum embedding along the
+  normals, back onto the input's own vertices; writes the marked mesh and its record. What
+  `meshmark embed` runs.
 secrets: [key]
 params:
   input: synthetic
@@ -14,6 +16,8 @@ params:
   bits: ""
   target_rms: 0.0003
   ecc: auto
+  recompute_normals: false
+  domain: auto
   parameterizer: cmcf
   wavelet: butterfly-lifting
   levels: 3
@@ -24,31 +28,25 @@ nodes:
   prepare:
     stage: mesh.prepare
     inputs: {mesh: source}
-  sphere:
-    stage: parameterize.sphere
-    impl: "${parameterizer}"
-    inputs: {mesh: prepare.mesh}
-  sample:
-    stage: sample.sphere
-    inputs: {sphere: sphere}
+    params: {domain: "${domain}"}
+  stretch:  # scrypt in a background thread while the carrier domain is built
+    stage: watermark.stretch-key
+    inputs: {prepared: prepare}
+    params: {key: "${key}"}
   analyze:
-    stage: wavelet.analyze
-    impl: "${wavelet}"
-    inputs: {sampling: sample}
-    params: {levels: "${levels}"}
+    stage: domain.carrier
+    impl: "${domain}"
+    inputs: {prepared: prepare}
+    params: {parameterizer: "${parameterizer}", wavelet: "${wavelet}", levels: "${levels}"}
   payload:
     stage: watermark.payload
     params: {message: "${message}", image: "${image}", bits: "${bits}"}
   embed:
     stage: watermark.embed
     impl: spread
-    inputs: {coefficients: analyze, prepared: prepare, payload: payload}
+    inputs: {coefficients: analyze, prepared: prepare, payload: payload, stretch: stretch}
     params: {key: "${key}", target_rms: "${target_rms}", ecc: "${ecc}"}
-  record:
+  record:  # the marked mesh and its record, written as a pair: both files or neither
     stage: watermark.write-record
     inputs: {marked: embed}
-    params: {path: "${record}", key: "${key}"}
-  write:
-    stage: io.write
-    inputs: {mesh: record.mesh}
-    params: {path: "${output}"}
+    params: {path: "${record}", mesh_path: "${output}", key: "${key}", recompute_normals: "${recompute_normals}"}

@@ -16,6 +16,7 @@ DEFAULT_PLUGINS: tuple[tuple[str, str], ...] = (
     ("meshmark.parameterize", "meshmark.plugins.parameterize.stages"),
     ("meshmark.sample", "meshmark.plugins.sample.stages"),
     ("meshmark.wavelet", "meshmark.plugins.wavelet.stages"),
+    ("meshmark.domain", "meshmark.plugins.domain.stages"),
     ("meshmark.watermark", "meshmark.plugins.watermark.stages"),
     ("meshmark.register", "meshmark.plugins.register.stages"),
     ("meshmark.attack", "meshmark.plugins.attack.stages"),

@@ -373,7 +373,7 @@ def test_stage_prepare_wraps_prepare_mesh():
 
     (spec,) = getattr(prepare, STAGE_ATTR)
     assert spec.id == "mesh.prepare:default" and spec.inputs == ("mesh",) and spec.wants_context
-    assert set(spec.params) == {"fill_holes_max", "merge_tolerance", "split_pinched", "keep_largest_component"}
+    assert set(spec.params) == {"domain", "fill_holes_max", "merge_tolerance", "split_pinched", "keep_largest_component"}
     V, F = seam_octahedron()
     mesh = Mesh(V, F, name="seam")
     context = StageContext(node="prepare")
@@ -493,20 +493,3 @@ def test_prepare_without_orient_still_fills_consistent_holes():
     assert err.value.problem == "open" and "orient=True" in str(err.value)
     p = prepare_mesh(V, bad)  # with orientation it is repaired
     assert p.report_after["closed"] and p.report_after["consistently_oriented"]
-
-
-def test_prepared_connectivity_report_is_recalled_only_for_that_connectivity():
-    """mesh.prepare leaves its report for the parameterizer's topology check; a changed F or
-    vertex count gets no answer (the check then recomputes), the caller's arrays stay writeable."""
-    from meshmark.plugins.prepare.topology import recall_report
-
-    V, F = cube()
-    p = prepare_mesh(V, F[1:])  # one hole to fill: the report is the repaired mesh's
-    r = recall_report(len(p.V), p.F)
-    assert r is p.report_after and r["closed"] and r["genus"] == 0
-    assert recall_report(len(p.V), p.F.copy()) is r  # by content, not identity
-    G = p.F.copy()
-    G[0] = G[0, [1, 0, 2]]
-    assert recall_report(len(p.V), G) is None
-    assert recall_report(len(p.V) + 1, p.F) is None
-    assert p.V.flags.writeable and p.F.flags.writeable

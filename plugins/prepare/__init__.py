@@ -14,6 +14,7 @@ import dataclasses
 
 import numpy as np
 from meshmark.plugins.mesh import Mesh
+from meshmark.plugins.prepare.carry import prepare_as_is  # noqa: E402  (after repair: it imports it)
 from meshmark.plugins.prepare.repair import (
     Preparation,
     boundary_loops,
@@ -38,6 +39,7 @@ __all__ = [
     "topology_report",
     "check_sphere_topology",
     "prepare_mesh",
+    "prepare_as_is",
     "lift_to_input",
     "merge_duplicate_vertices",
     "drop_unreferenced_vertices",
@@ -73,6 +75,11 @@ class Prepared:
         Topology report of the prepared mesh.
     repairs : list of dict
         The repairs done, in order.
+    domain : {"sphere", "spectral"}
+        The carrier domain this preparation is for: ``"sphere"`` (one closed genus-0 manifold
+        part, spherical parameterization) or ``"spectral"`` (any topology, carried as it is).
+    refusal : str
+        Why the spherical preparation did not fit (empty on the spherical domain).
     """
 
     input: Mesh
@@ -82,6 +89,8 @@ class Prepared:
     report: dict
     report_after: dict
     repairs: list
+    domain: str = "sphere"
+    refusal: str = ""
 
 
 def lift_to_input(prepared_values, input_index, fill: float = 0.0) -> np.ndarray:

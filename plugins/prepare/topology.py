@@ -21,12 +21,11 @@ Definitions used throughout
 
 from __future__ import annotations
 
-import collections
 import dataclasses
-import hashlib
 
 import numpy as np
 import scipy.sparse as sp
+from meshmark.plugins.geometry import connectivity_fingerprint, triangle_areas
 from meshmark.plugins.mesh import as_mesh_arrays, bounding_box_diagonal
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
@@ -44,8 +43,8 @@ __all__ = [
     "duplicate_face_mask",
     "topology_report",
     "check_sphere_topology",
-    "remember_report",
-    "recall_report",
+    "topology_meta",
+    "attached_report",
 ]
 
 #: how many example indices an error or a report names
@@ -370,7 +369,7 @@ def degenerate_face_mask(V: np.ndarray, F: np.ndarray, tolerance: float = 1e-12)
     """
     repeated = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    twice_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    twice_area = 2.0 * triangle_areas(V, F)
     rounding = 16 * np.finfo(np.float64).eps * np.linalg.norm(b - a, axis=1) * np.linalg.norm(c - a, axis=1)
     return repeated | (twice_area <= np.maximum((tolerance * bounding_box_diagonal(V)) ** 2, rounding))
 
@@ -588,32 +587,48 @@ def check_sphere_topology(report: dict) -> None:
         )
 
 
+def topology_meta(n_vertices: int, F: np.ndarray, report: dict) -> dict:
+    """What ``mesh.prepare`` attaches to the prepared mesh as ``meta["topology"]``.
 
-# connectivity fingerprint -> report, most recent last (a few entries: one per mesh in flight)
-_REPORTS: collections.OrderedDict = collections.OrderedDict()
-_REPORTS_KEPT = 16
+    The report travels with the mesh through the graph; the connectivity fingerprint lets a
+    later stage (the spherical parameterizer's topology check) use it only for this very
+    connectivity, since stages copy ``meta`` onto meshes whose faces they change.
 
+    Parameters
+    ----------
+    n_vertices : int
+    F : (m, 3) int64
+        The connectivity ``report`` describes.
+    report : dict
+        Its :func:`topology_report`.
 
-def _connectivity_key(n_vertices: int, F: np.ndarray) -> tuple:
-    F = np.ascontiguousarray(F, dtype=np.int64)
-    return int(n_vertices), F.shape, hashlib.blake2b(F.data, digest_size=16).digest()
-
-
-def remember_report(n_vertices: int, F: np.ndarray, report: dict) -> None:
-    """Let :func:`recall_report` answer ``report`` for this connectivity (``n_vertices``, ``F``).
-
-    A later stage of the same process (the spherical parameterizer's topology check) then reuses
-    what :func:`topology_report` found instead of recomputing it. The key is the content of ``F``
-    (a 128-bit hash, about 1 ms per million faces), so a changed mesh is never mistaken for the
-    prepared one. Only the connectivity facts of a report may be relied on this way.
+    Returns
+    -------
+    dict
+        ``{"connectivity": <32 hex digits>, "report": report}`` (plain data).
     """
-    key = _connectivity_key(n_vertices, F)
-    _REPORTS[key] = report
-    _REPORTS.move_to_end(key)
-    while len(_REPORTS) > _REPORTS_KEPT:
-        _REPORTS.popitem(last=False)
+    return {"connectivity": connectivity_fingerprint(n_vertices, F), "report": report}
 
 
-def recall_report(n_vertices: int, F: np.ndarray) -> dict | None:
-    """The report :func:`remember_report` stored for this connectivity, else None."""
-    return _REPORTS.get(_connectivity_key(n_vertices, F))
+def attached_report(meta: dict, n_vertices: int, F: np.ndarray) -> dict | None:
+    """The topology report :func:`topology_meta` attached to a mesh, if it describes ``(n_vertices, F)``.
+
+    Parameters
+    ----------
+    meta : dict
+        A mesh's ``meta``.
+    n_vertices : int
+    F : (m, 3) int64
+
+    Returns
+    -------
+    dict or None
+        None when no report is attached or it was found for another connectivity (then the
+        caller computes what it needs).
+    """
+    entry = meta.get("topology") if isinstance(meta, dict) else None
+    if not isinstance(entry, dict) or "report" not in entry:
+        return None
+    if entry.get("connectivity") != connectivity_fingerprint(n_vertices, F):
+        return None
+    return entry["report"]

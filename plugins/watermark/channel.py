@@ -22,17 +22,12 @@ import dataclasses
 import igl
 import numpy as np
 import scipy.sparse as sp
+from meshmark.plugins.geometry import vertex_areas
 from meshmark.plugins.sample.sampling import SphericalSampling
 
 __all__ = ["Channel", "measure_normal_displacement", "vertex_areas", "smoothed_hosts", "HOST_SMOOTHING_STEPS"]
 
 HOST_SMOOTHING_STEPS = (0, 1, 2, 3, 5, 7, 10, 14, 20, 25, 30, 40, 50)
-
-
-def vertex_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Barycentric vertex areas ``(n,)`` (a third of the adjacent triangles' areas)."""
-    area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
-    return np.bincount(F.reshape(-1), weights=np.repeat(area / 3.0, 3), minlength=V.shape[0])
 
 
 def _interpolation_matrix(corners: np.ndarray, bary: np.ndarray, n_columns: int) -> sp.csr_matrix:
@@ -64,6 +59,8 @@ class Channel:
 
     @classmethod
     def from_sampling(cls, sampling: SphericalSampling) -> Channel:
+        if hasattr(sampling, "channel"):  # a carrier domain with its own maps (plugins.domain)
+            return sampling.channel()
         H = sampling.hierarchy
         fine = np.asarray(H.faces[sampling.level], dtype=np.int64)
         to_v = _interpolation_matrix(fine[sampling.vertex_face], sampling.vertex_bary, sampling.n_samples)

@@ -218,36 +218,36 @@ def test_repaired_mesh_mark_is_extracted(tmp_path):
     assert "DETECTED" in ext.stdout and "message: hi" in ext.stdout
 
 
-# ------------------------------------------------------------------------------- refused meshes
-def _refused_cases():
+# ------------------------------------------- meshes the sphere refuses: the spectral domain marks them
+def _any_topology_cases():
     V, F = sphere(3)
     n = len(V)
     e = F[0, :2]
     cases = {
-        "two-components.obj": (obj_bytes(np.vstack([V, V + 5]), np.vstack([F, F + n])),
-                               ("2 components", "keep_largest_component")),
-        "touching-spheres.obj": (obj_bytes(np.vstack([V, V * 1.0 + 2 * V[0]]), np.vstack([F, F + n])),
-                                 ("components",)),
-        "non-manifold-edge.obj": (obj_bytes(np.vstack([V, [[3.0, 3, 3]]]), np.vstack([F, [[e[0], e[1], n]]])),
-                                  ("non-manifold edge",)),
+        "two-components.obj": obj_bytes(np.vstack([V, V + 5]), np.vstack([F, F + n])),
+        "touching-spheres.obj": obj_bytes(np.vstack([V, V * 1.0 + 2 * V[0]]), np.vstack([F, F + n])),
+        "non-manifold-edge.obj": obj_bytes(np.vstack([V, [[3.0, 3, 3]]]), np.vstack([F, [[e[0], e[1], n]]])),
     }
     Vg, Fg = grid(60)
-    cases["large-hole.obj"] = (obj_bytes(Vg, Fg), ("open", "boundary loop", "fill_holes_max"))
+    cases["large-hole.obj"] = obj_bytes(Vg, Fg)
     return cases
 
 
-@pytest.mark.parametrize("name", sorted(_refused_cases()))
-def test_unrepairable_mesh_is_refused_clearly(name, tmp_path):
-    data, words = _refused_cases()[name]
+@pytest.mark.parametrize("name", sorted(_any_topology_cases()))
+def test_topology_is_not_refused(name, tmp_path):
+    """Several parts, a non-manifold edge, a hole over 200 edges: once refused, now marked on the
+    spectral domain by default, and ``inspect`` says so first."""
     path = tmp_path / name
-    path.write_bytes(data)
-    ins, emb = cli_parallel(("inspect", path), _embed_args(path, tmp_path / "o.ply"))
-    assert ins.returncode == 1 and "Traceback" not in ins.stderr
-    assert "cannot mark:" in ins.stdout
-    for w in words:
-        assert w in ins.stdout
-    assert_clean_error(emb, *words, code=2)
-    assert not (tmp_path / "o.ply").exists()
+    path.write_bytes(_any_topology_cases()[name])
+    out = tmp_path / "o.ply"
+    ins, emb = cli_parallel(("inspect", path), _embed_args(path, out))
+    assert ins.returncode == 0 and "Traceback" not in ins.stderr, ins.stdout + ins.stderr
+    assert "spectral domain:" in ins.stdout and "ok: ready to mark" in ins.stdout
+    assert emb.returncode == 0, emb.stderr
+    V, F, _ = read_mesh(out)
+    V0, F0, _ = read_mesh(path)
+    assert V.shape == V0.shape
+    np.testing.assert_array_equal(F, F0)
 
 
 # ------------------------------------------------------------------------------------- handles
@@ -258,30 +258,29 @@ def torus_file(tmp_path_factory):
     return p
 
 
-def test_handle_inspect_reports_radial_fallback(torus_file):
+def test_handle_inspect_reports_the_spectral_domain(torus_file):
     ins = cli("inspect", torus_file)
     assert ins.returncode == 0 and "Traceback" not in ins.stderr
-    assert "genus 1" in ins.stdout
-    assert "spherical map (radial)" in ins.stdout and "falling back to the 'radial' parameterizer" in ins.stdout
+    assert "genus 1" in ins.stdout and "spectral domain:" in ins.stdout and "ready to mark" in ins.stdout
 
 
-def test_handle_embed_with_cmcf_is_refused_clearly(torus_file, tmp_path):
-    assert_clean_error(_embed(torus_file, tmp_path / "o.ply"), "genus 1", "radial", code=2)
+def test_handle_embed_on_the_sphere_with_cmcf_is_refused_clearly(torus_file, tmp_path):
+    assert_clean_error(_embed(torus_file, tmp_path / "o.ply", "--set", "domain=sphere"), "genus 1", "radial", code=2)
     assert not (tmp_path / "o.ply").exists()
 
 
 def test_handle_embed_with_radial_works(torus_file, tmp_path):
-    proc = _embed(torus_file, tmp_path / "o.ply", "--set", "parameterizer=radial")
+    proc = _embed(torus_file, tmp_path / "o.ply", "--set", "domain=sphere", "--set", "parameterizer=radial")
     assert proc.returncode == 0, proc.stderr
     V, F, _ = read_mesh(tmp_path / "o.ply")
     assert V.shape == (4608, 3) and F.shape == (9216, 3)
 
 
 @pytest.mark.parametrize("key", [KEY, "torus-key-0", "torus-key-3"])
-def test_handle_radial_mark_is_extracted(torus_file, tmp_path, key):
+def test_handle_mark_is_extracted(torus_file, tmp_path, key):
     """Through registration: a torus fits its rotated poses about as well as the unmoved one (those
     two other keys once registered to a rotation and lost the mark)."""
-    proc = _embed(torus_file, tmp_path / "o.ply", "--set", "parameterizer=radial", key=key)
+    proc = _embed(torus_file, tmp_path / "o.ply", key=key)
     assert proc.returncode == 0, proc.stderr
     ext = cli("extract", tmp_path / "o.ply", "--record", tmp_path / "o.mmrec", "--key", key)
     assert ext.returncode == 0 and "DETECTED" in ext.stdout and "message: hi" in ext.stdout
@@ -314,12 +313,12 @@ def test_tetrahedron_messages_are_clear_and_consistent(tetra_file, tmp_path):
 # --------------------------------------------------------------------------- the shared bad models
 SHARED_BAD = {
     # name: (inspect exit, inspect words, embed exit, embed words)
-    "rocker-arm.obj": (0, ("genus 1", "radial"), 2, ("genus 1", "radial")),
-    "dragon-javaview.obj": (0, ("genus 1", "radial"), 2, ("genus 1", "radial")),
+    "rocker-arm.obj": (0, ("genus 1", "spectral domain:"), 0, ("marked",)),
+    "dragon-javaview.obj": (0, ("genus 1", "spectral domain:"), 0, ("marked",)),
     "cow.obj": (0, ("split_pinched_vertices", "ready to mark"), 0, ("marked",)),
-    "alligator.obj": (1, ("open", "fill_holes_max"), 2, ("open", "fill_holes_max")),
-    "teapot.obj": (1, ("4 components", "keep_largest_component"), 2, ("4 components",)),
-    "suzanne.obj": (1, ("non-manifold edge",), 2, ("non-manifold edge",)),
+    "alligator.obj": (0, ("ready to mark",), 0, ("marked",)),
+    "teapot.obj": (0, ("spectral domain:", "ready to mark"), 0, ("marked",)),
+    "suzanne.obj": (0, ("spectral domain:", "ready to mark"), 0, ("marked",)),
 }
 
 
