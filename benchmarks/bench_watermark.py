@@ -1,12 +1,13 @@
 """Watermark robustness, capacity, false alarms and speed on ../shared/models (issue 4's figures).
 
-    .venv/bin/python benchmarks/bench_watermark.py [--models stanford-bunny horse] [--quick]
+    .venv/bin/python benchmarks/bench_watermark.py [--models stanford-bunny horse] [--quick] [--layer-bits 32]
 
 Prints, per model: the 256-bit payload's bit errors after each attack (RMS 3e-4 of the diagonal);
 channel BER of 1024 raw bits (--ecc none) under the paper's eight attacks; the 16,384-bit logo on
 the Loop-subdivided horse; false-alarm trials (wrong keys, unmarked meshes, another model's
 record) with the p-value calibration; the whole `meshmark embed` / `extract` commands' times
-(median of 3). Writes the same as JSON to runs/bench-watermark.json.
+(median of 3). ``--layer-bits N`` adds a short N-bit layer to the 256-bit payload and reports which
+layers decode after each attack. Writes the same as JSON to runs/bench-watermark.json.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from meshmark.plugins.attack import codec, connectivity, geometric, noise  # noq
 from meshmark.plugins.attack.presets import PAPER_ATTACKS, apply_preset  # noqa: E402
 from meshmark.plugins.io import read_mesh  # noqa: E402
 from meshmark.plugins.register.icp import align, apply_transform  # noqa: E402
-from meshmark.plugins.watermark.extract import decode_reading, read_suspect  # noqa: E402
+from meshmark.plugins.watermark.extract import decode_reading, null_trial_key, read_suspect  # noqa: E402
 
 MODELS = ROOT.parent / "shared" / "models"
 KEY = "benchmark key: correct horse battery staple"
@@ -66,32 +67,58 @@ def extract(Va, Fa, marked, key=KEY, verify=True):
                          bits_in=marked.payload.bits, verify_key=verify)
 
 
-def robustness(V, F, nbits=256, ecc="auto", attacks=ATTACKS):
+def embed_layered(V, F, bits: str, layer_bits: int):
+    """The embed pipeline's spherical path (CMCF map, Butterfly lifting wavelets, spread) with a short
+    layer of ``layer_bits`` (the watermark.embed param ``layer_bits``, not yet a param of embed.yaml)."""
+    from meshmark.flow import StageContext
+    from meshmark.plugins.mesh import Mesh
+    from meshmark.plugins.parameterize.stages import sphere_cmcf
+    from meshmark.plugins.prepare.stages import prepare
+    from meshmark.plugins.sample.stages import sample
+    from meshmark.plugins.watermark.stages import PayloadSpec, embed_spread
+    from meshmark.plugins.wavelet.stages import analyze_butterfly_lifting
+
+    ctx = StageContext(node="bench-watermark")
+    prepared = prepare(Mesh(V, F), context=ctx)
+    coefficients = analyze_butterfly_lifting(sample(sphere_cmcf(prepared.mesh, context=ctx)), levels=3)
+    return embed_spread(coefficients, prepared, PayloadSpec("bits", bits=bits), key=KEY, layer_bits=layer_bits,
+                        context=ctx)
+
+
+def robustness(V, F, nbits=256, ecc="auto", attacks=ATTACKS, layer_bits=0):
     bits = "".join(map(str, np.random.default_rng(nbits).integers(0, 2, nbits)))
-    marked = api.embed((V, F), key=KEY, bits=bits, ecc=ecc)
+    if layer_bits:
+        marked = embed_layered(V, F, bits, layer_bits)
+    else:
+        marked = api.embed((V, F), key=KEY, bits=bits, ecc=ecc)
     out = {"payload_bits": nbits, "code": marked.report["code"], "capacity_bits": marked.report["capacity_bits"],
-           "rms_rel": marked.report["rms_rel"], "hausdorff_rel": marked.report["hausdorff_rel"], "attacks": {}}
+           "rms_rel": marked.report["rms_rel"], "hausdorff_rel": marked.report["hausdorff_rel"], "attacks": {},
+           "layer_bits": layer_bits}
     for name, fn in {"none": lambda V, F: (V, F), **attacks}.items():
         Va, Fa = fn(marked.mesh.V, marked.mesh.F)
         e = extract(Va, Fa, marked)
         s = e.summary()
         out["attacks"][name] = {"bit_errors": s.get("bit_errors"), "channel_ber": s.get("channel_ber"),
                                 "detected": s["detected"], "log10_p": round(s["log10_p"], 1),
-                                "decoded": s["decoded"], "registration": s["registration"].get("kind")}
+                                "decoded": s["decoded"], "registration": s["registration"].get("kind"),
+                                "layers": [x["decoded"] for x in s["layers"]]}
         print(f"    {name:18s} errors={s.get('bit_errors')}/{nbits} channel_ber={s.get('channel_ber', float('nan')):.4f} "
-              f"log10p={s['log10_p']:.1f} reg={s['registration'].get('kind')}", flush=True)
+              f"log10p={s['log10_p']:.1f} reg={s['registration'].get('kind')} "
+              f"layers decoded={[int(x['decoded']) for x in s['layers']]}", flush=True)
     return marked, out
 
 
 def false_alarms(V, F, marked, other, n_keys=500):
-    """Wrong keys on the marked mesh and on the unmarked mesh; another model's record."""
+    """Wrong keys on the marked mesh and on the unmarked mesh; another model's record
+    (benchmarks/bench_null.py has the fuller null trials, for both embedders)."""
     rng = np.random.default_rng(5)
     p = []
     for suspect in ((marked.mesh.V, marked.mesh.F), (V, F)):
         ref = marked.record.reference
         al = align(suspect[0], suspect[1], ref.V, ref.F)
         reading = read_suspect(apply_transform(suspect[0], al.matrix), suspect[1], marked.record)
-        keys = [f"wrong-{rng.integers(1 << 62)}" for _ in range(n_keys)]
+        # stand-ins for wrong keys, distributed as their scrypt stretch (no scrypt per trial)
+        keys = [null_trial_key(marked.record, str(rng.integers(1 << 62))) for _ in range(n_keys)]
         if suspect[0] is V:
             keys[0] = KEY  # the right key on the unmarked mesh
         for k in keys:
@@ -136,6 +163,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--models", nargs="*", default=["stanford-bunny", "horse"])
     ap.add_argument("--quick", action="store_true", help="skip the logo and false-alarm parts")
+    ap.add_argument("--layer-bits", type=int, default=0,
+                    help="add a short layer of this many bits to the 256-bit payload (skips the raw-bits part)")
     args = ap.parse_args()
     if not MODELS.is_dir():
         sys.exit(f"needs {MODELS}")
@@ -145,9 +174,11 @@ def main():
         print(f"== {name}: {V.shape[0]} vertices", flush=True)
         r = {}
         print("  256-bit payload, error correction:")
-        marked, r["payload_256"] = robustness(V, F)
-        print("  1024 raw bits (--ecc none), the paper's eight attacks:")
-        _, r["raw_1024"] = robustness(V, F, nbits=1024, ecc="none", attacks={k: ATTACKS[k] for k in PAPER_ATTACKS})
+        marked, r["payload_256"] = robustness(V, F, layer_bits=args.layer_bits)
+        if not args.layer_bits:
+            print("  1024 raw bits (--ecc none), the paper's eight attacks:")
+            _, r["raw_1024"] = robustness(V, F, nbits=1024, ecc="none",
+                                          attacks={k: ATTACKS[k] for k in PAPER_ATTACKS})
         if not args.quick:
             others = [meshes[o] for o in meshes if o != name]
             r["false_alarms"] = fa = false_alarms(V, F, marked, others)
@@ -173,8 +204,9 @@ def main():
         results["horse-loop-logo"] = {"vertices": int(V.shape[0]), "capacity_bits": marked.report["capacity_bits"],
                                       "ber": res}
     Path(ROOT / "runs").mkdir(exist_ok=True)
-    (ROOT / "runs" / "bench-watermark.json").write_text(json.dumps(results, indent=2, default=str))
-    print("written runs/bench-watermark.json")
+    name = f"bench-watermark-layers-{args.layer_bits}.json" if args.layer_bits else "bench-watermark.json"
+    (ROOT / "runs" / name).write_text(json.dumps(results, indent=2, default=str))
+    print(f"written runs/{name}")
 
 
 if __name__ == "__main__":

@@ -173,26 +173,35 @@ def test_auto_choice_and_capacity():
     assert ecc.make_code("auto", 256).kind == "conv"
     assert ecc.make_code("auto", 256, 10_000).kind == "conv"
     assert ecc.make_code("auto", 256, 10_000, slots=2000).kind == "conv+rep"
-    # 556 coded bits × 20 chips = 11,120 > 10,000, the raw 256 × 20 = 5,120 fit
-    assert ecc.make_code("auto", 256, 10_000, chips_per_bit=20).kind == "none"
     assert ecc.make_code("auto", 256, 11_120, chips_per_bit=20).kind == "conv"
     small = ecc.make_code("auto", 256, 600)
-    assert small.kind == "conv"
-    assert ecc.make_code("auto", 256, 400).kind == "none"
-    with pytest.raises(ecc.CapacityError) as info:
-        ecc.make_code("auto", 256, 200)
-    assert (info.value.asked, info.value.available) == (256, 200)
-    assert "256" in str(info.value) and "200" in str(info.value)
+    assert small.kind == "conv" and small.crc_width == 16
     with pytest.raises(ecc.CapacityError):
         ecc.make_code("conv+rep", 256, slots=100)
-    # slots bound every kind; auto falls back to the raw bits when the code would not fit them
     assert ecc.make_code("auto", 256, slots=556).kind == "conv"
-    assert ecc.make_code("auto", 256, slots=555).kind == "none"
     assert ecc.make_code("none", 256, slots=300).n_coded == 256
     with pytest.raises(ecc.CapacityError, match="needs 556 slots"):
         ecc.make_code("conv", 256, slots=555)
-    with pytest.raises(ecc.CapacityError, match="needs 256 slots"):
-        ecc.make_code("auto", 256, slots=255)
+    with pytest.raises(ecc.CapacityError) as info:
+        ecc.make_code("none", 256, 200)
+    assert (info.value.asked, info.value.available) == (256, 200)
+
+
+@pytest.mark.parametrize("args, kwargs, asked, available", [
+    # 556 coded bits x 20 chips = 11,120 > 10,000 (the raw 256 x 20 = 5,120 would fit: not taken)
+    ((256, 10_000), {"chips_per_bit": 20}, 11_120, 10_000),
+    ((256, 400), {}, 556, 400),
+    ((256, 200), {}, 556, 200),
+    ((256,), {"slots": 555}, 556, 555),
+    ((256,), {"slots": 255}, 556, 255),
+])
+def test_auto_never_drops_the_crc(args, kwargs, asked, available):
+    """Regression (issue 13): 'auto' fell back to the raw bits, without CRC, when the capacity was short."""
+    with pytest.raises(ecc.CapacityError) as info:
+        ecc.make_code("auto", *args, **kwargs)
+    assert (info.value.asked, info.value.available) == (asked, available)
+    msg = str(info.value)
+    assert "CRC-16" in msg and "256 bits" in msg and str(available) in msg
 
 
 def test_code_validation():

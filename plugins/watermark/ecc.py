@@ -317,8 +317,9 @@ def make_code(
     ----------
     kind : {"auto", "none", "conv", "conv+rep"}
         ``"auto"``: CRC + convolutional code when ``capacity_chips`` holds at least
-        ``chips_per_bit`` chips for each coded bit (or when no capacity is given), else the raw bits;
-        repeated to *slots* when *slots* is given.
+        ``chips_per_bit`` chips for each coded bit (or when no capacity is given), repeated to
+        *slots* when *slots* is given; never the raw bits (that would drop the CRC, and a garbled
+        payload could not be told from the real one): :class:`CapacityError` instead.
     n_payload : int
         Payload bits (≥ 1).
     capacity_chips : int, optional
@@ -336,7 +337,8 @@ def make_code(
     Raises
     ------
     CapacityError
-        When even the chosen (or least demanding) code needs more chips than available.
+        When the chosen code needs more chips (or slots) than available; ``asked`` and
+        ``available`` give the numbers (chips, or slots when the slots are the bound).
     """
     if kind not in ("auto", "none", "conv", "conv+rep"):
         raise ValueError(f"code kind must be one of 'auto', 'none', 'conv', 'conv+rep', got {kind!r}")
@@ -356,10 +358,16 @@ def make_code(
         return capacity is None or n_channel * cpb <= capacity
 
     if kind == "auto":
-        if fits(conv_bits) and (slots is None or slots >= conv_bits):
-            kind = "conv+rep" if slots is not None and slots > conv_bits else "conv"
-        else:
-            kind = "none"
+        if not fits(conv_bits):
+            raise CapacityError(
+                f"payload of {n_payload} bits needs {conv_bits} channel bits with its CRC-{crc_width} and "
+                f"convolutional code ({conv_bits * cpb} chips at {cpb} per bit), only {capacity} chips available",
+                conv_bits * cpb, capacity)
+        if slots is not None and slots < conv_bits:
+            raise CapacityError(
+                f"payload of {n_payload} bits needs {conv_bits} slots with its CRC-{crc_width} and "
+                f"convolutional code, got {slots}", conv_bits, slots)
+        kind = "conv+rep" if slots is not None and slots > conv_bits else "conv"
     if kind in ("none", "conv") and slots is not None:
         need = n_payload if kind == "none" else conv_bits
         if slots < need:

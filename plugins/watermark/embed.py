@@ -12,7 +12,8 @@ record and the extraction path:
     ``F = (1/j)·sqrt(|γ|)`` on detail bands and ``log(1 + |γ| / s)`` on the approximation band
     (eq. 3.14; ``s`` the band's median magnitude so the log is positive), applied along the
     coefficient vector's own direction (our reading of F on vector coefficients: it scales the
-    magnitude), ``w = ±1`` the payload bits repeated over the coefficients by a keyed interleaving.
+    magnitude), ``w = ±1`` the payload bits repeated over the coefficients by a keyed interleaving,
+    times keyed signs, plus a keyed pilot share with known bits for a calibrated detection.
 """
 
 from __future__ import annotations
@@ -30,8 +31,8 @@ from meshmark.plugins.watermark.payload import Payload
 
 from meshmark import flow
 
-__all__ = ["WatermarkRecord", "Marked", "EmbedSettings", "embed_spread", "embed_paper", "capacity",
-           "transform_description", "transform_from_description", "RECORD_KIND"]
+__all__ = ["WatermarkRecord", "Marked", "EmbedSettings", "embed_spread", "embed_paper", "capacity", "payload_code", "short_layer", "short_id_bits",
+           "transform_description", "transform_from_description", "transform_for_record", "RECORD_KIND"]
 
 RECORD_KIND = "meshmark-watermark"
 
@@ -48,6 +49,8 @@ class WatermarkRecord:
 
     header: dict
     arrays: dict
+    #: the key check and HMAC still to verify (:func:`record.open_record`), or None once verified / in memory
+    pending: object = None
 
     @property
     def reference(self) -> Mesh:
@@ -58,6 +61,15 @@ class WatermarkRecord:
     @property
     def salt(self) -> bytes:
         return bytes.fromhex(self.header["salt"])
+
+    def stretched_key(self, key):
+        """The key material of this record: *key* stretched with the record's scrypt parameters
+        (:func:`keys.stretch_key`, cached per process), or *key* itself for a record written before
+        key stretching (``"kdf"`` absent or ``"hkdf-sha256"``)."""
+        kdf = self.header.get("kdf", "hkdf-sha256")
+        if kdf == "hkdf-sha256":
+            return key
+        return keys.stretch_key(key, self.salt, keys.ScryptParams.from_description(kdf))
 
     def sample_contained(self) -> np.ndarray:
         """``(N,) bool``: False for the samples extraction treats as erasures."""
@@ -91,9 +103,13 @@ class EmbedSettings:
     min_chips: int = 8
     refine: int = 6
     force: bool = False
+    layer_bits: int = 0
+    layer_fraction: float = 0.25
 
 
 def transform_description(transform) -> dict:
+    if getattr(transform, "name", "") == "spectral":
+        return transform.describe()
     if getattr(transform, "name", "") == "spherical-harmonics":
         return {"kind": "spherical-harmonics", "l_max": int(transform.l_max)}
     return {"kind": "wavelet", "scheme": transform.name, "levels": int(transform.levels)}
@@ -109,6 +125,19 @@ def transform_from_description(desc: dict, base: str, level: int):
     if desc.get("kind") == "wavelet":
         return spherical_wavelet(desc["scheme"], H, int(desc["levels"]))
     raise ValueError(f"record names an unknown transform {desc!r}")
+
+
+def transform_for_record(record: WatermarkRecord):
+    """The transform a record was embedded with: rebuilt from its description, or (the spectral
+    domain) read from the basis the record stores."""
+    h = record.header
+    if h["transform"].get("kind") == "spectral":
+        from meshmark.plugins.domain.spectral import SpectralTransform
+
+        if "spectral_basis" not in record.arrays:
+            raise ValueError("record names the spectral domain but holds no 'spectral_basis' array: it is damaged")
+        return SpectralTransform.from_record_arrays(record.arrays)
+    return transform_from_description(h["transform"], h["sampling"]["base"], int(h["sampling"]["level"]))
 
 
 def mesh_salt(V: np.ndarray, F: np.ndarray) -> bytes:
@@ -144,9 +173,12 @@ def plan_for_payload(transform, channel: Channel, settings: EmbedSettings, n_bit
 
 
 def capacity(plan: spread.CarrierPlan, settings: EmbedSettings) -> dict:
-    """Channel bits and payload bits this carrier plan holds at ``settings.min_chips`` chips per bit."""
+    """Channel bits and payload bits this carrier plan holds at ``settings.min_chips`` chips per bit
+    (besides the pilot and, with ``settings.layer_bits``, the short layer's carriers)."""
     data_chips = plan.size - max(1, int(round(settings.pilot_fraction * plan.size)))
-    channel_bits = data_chips // settings.min_chips
+    if settings.layer_bits:
+        data_chips -= spread.layer_chips(plan.size, settings.layer_fraction)
+    channel_bits = max(0, data_chips) // settings.min_chips
     coded = max(0, channel_bits // 2 - 16 - ecc.TAIL_BITS)
     return {"carriers": plan.size, "channel_bits": int(channel_bits),
             "payload_bits_coded": int(coded), "payload_bits_uncoded": int(channel_bits)}
@@ -154,6 +186,85 @@ def capacity(plan: spread.CarrierPlan, settings: EmbedSettings) -> dict:
 
 class CapacityExceeded(ValueError):
     """A payload larger than the mesh can carry at the asked distortion."""
+
+
+def payload_code(settings: EmbedSettings, n_bits: int, cap: dict, n_vertices: int) -> ecc.Code:
+    """The code of an ``n_bits`` payload on a plan of capacity *cap* (:func:`capacity`).
+
+    ``settings.ecc="auto"`` keeps the CRC or refuses: a payload that does not fit with its CRC
+    and convolutional code raises :class:`CapacityExceeded` with the asked and available bits
+    (never the raw bits silently, whose garbled reading could not be told from the real one).
+    With ``settings.force`` the code is kept and spread over fewer chips per bit (at least one).
+    """
+    kind = settings.ecc
+    slots = cap["channel_bits"] if kind in ("auto", "conv+rep") else None
+    try:
+        return ecc.make_code(kind, n_bits, capacity_chips=cap["channel_bits"] * settings.min_chips,
+                             chips_per_bit=settings.min_chips, slots=slots)
+    except ecc.CapacityError as exc:
+        error = exc
+    data_chips = cap["channel_bits"] * settings.min_chips
+    if settings.force:
+        try:
+            return ecc.make_code("conv" if kind == "auto" else kind, n_bits, capacity_chips=data_chips,
+                                 chips_per_bit=1, slots=data_chips if kind == "conv+rep" else None)
+        except ecc.CapacityError as exc:
+            error = exc
+    coded = kind != "none"
+    asked = 2 * (n_bits + 16 + ecc.TAIL_BITS) if coded else n_bits
+    raise CapacityExceeded(
+        f"payload of {n_bits} bits exceeds the capacity of this mesh ({n_vertices} vertices): it needs {asked} "
+        f"channel bits{' with its CRC-16 and error correction' if coded else ''}, the mesh carries "
+        f"{cap['channel_bits']} at {settings.min_chips} chips per bit ({cap['carriers']} carriers), that is "
+        f"{cap['payload_bits_coded']} payload bits with error correction or {cap['payload_bits_uncoded']} without; "
+        + ("use a shorter payload (--message, --bits), or --ecc none for the raw bits without CRC (then a damaged "
+           "payload cannot be told from the real one); in a pipeline the watermark.embed param force=true keeps "
+           "the code on fewer chips per bit (less robust)" if coded else "use a shorter payload (--message, --bits)")
+        + (f"; even at one chip per bit it does not fit ({error})" if settings.force else "")
+    ) from error
+
+
+def short_id_bits(key, payload: Payload, n_bits: int) -> np.ndarray:
+    """The short layer's identifier: ``n_bits`` keyed-hash bits of the payload (MSB-first).
+
+    ``HKDF(key, "short-id", salt = SHA-256(payload bits))``: the same key and payload always give
+    the same ID (the embed report and the record show it as hex), and it reveals nothing of the
+    payload without the key.
+    """
+    digest = hashlib.sha256(b"meshmark/short-id/v1\0" + np.packbits(payload.bits).tobytes()
+                            + payload.n_bits.to_bytes(4, "big")).digest()
+    raw = keys.derive(key, "short-id", (n_bits + 7) // 8, salt=digest)
+    return np.unpackbits(np.frombuffer(raw, dtype=np.uint8))[:n_bits]
+
+
+def short_layer(settings: EmbedSettings, key, payload: Payload, n_carriers: int) -> dict | None:
+    """The short layer of a layered payload (``settings.layer_bits`` > 0), else None.
+
+    A ``layer_bits`` identifier (:func:`short_id_bits`) with its CRC-16 under the rate-1/2
+    convolutional code, on its own keyed ``settings.layer_fraction`` of the carriers: far fewer
+    bits than the payload over a good share of the chips, so it still decodes when the payload
+    does not. Returns ``{"bits", "id", "code"}``.
+    """
+    n = settings.layer_bits
+    if not n:
+        return None
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 8 <= n <= 64:
+        raise ValueError(f"layer_bits must be 0 (no short layer) or 8 to 64, got {n!r}")
+    code = ecc.make_code("conv", int(n), crc_width=16)
+    available = spread.layer_chips(n_carriers, settings.layer_fraction)
+    if available < code.n_coded:
+        raise CapacityExceeded(
+            f"the short layer ({n} bits, {code.n_coded} channel bits) needs at least {code.n_coded} carriers, "
+            f"layer_fraction {settings.layer_fraction:g} of this mesh's {n_carriers} gives {available}; "
+            "embed without the short layer (layer_bits 0)")
+    bits = short_id_bits(key, payload, int(n))
+    return {"bits": bits, "id": np.packbits(bits).tobytes().hex(), "code": code}
+
+
+def layer_description(layer: dict, settings: EmbedSettings) -> dict:
+    """The record's entry of a short layer: what extraction needs to find and check it."""
+    return {"kind": "short-id", "n_bits": int(layer["code"].n_payload), "fraction": float(settings.layer_fraction),
+            "code": layer["code"].describe(), "id": layer["id"]}
 
 
 def _sampling_arrays(sampling: SphericalSampling) -> dict:
@@ -164,6 +275,7 @@ def _sampling_arrays(sampling: SphericalSampling) -> dict:
         "sample_bary": np.ascontiguousarray(sampling.bary, dtype="<f8"),
         "normals": np.ascontiguousarray(sampling.normals, dtype="<f8"),
         "sample_contained": np.ascontiguousarray(sampling.contained, dtype="u1"),
+        **(sampling.record_arrays() if hasattr(sampling, "record_arrays") else {}),
     }
 
 
@@ -172,7 +284,9 @@ def _base_header(sampling: SphericalSampling, transform, settings: EmbedSettings
     return {
         "kind": RECORD_KIND,
         "meshmark": flow.__version__,
+        "domain": getattr(sampling, "domain", "sphere"),
         "key_check": keys.key_check(key, salt),
+        "kdf": key.params.describe() if isinstance(key, keys.StretchedKey) else "hkdf-sha256",
         "embedder": embedder,
         "name": sampling.name,
         "salt": salt.hex(),
@@ -209,26 +323,20 @@ def embed_spread(sampling: SphericalSampling, transform, payload: Payload, key, 
     else:
         channel, plan = planned
     cap = capacity(plan, settings)
-    try:
-        code = ecc.make_code(settings.ecc if settings.ecc != "conv+rep" else "conv+rep", payload.n_bits,
-                             capacity_chips=cap["channel_bits"] * settings.min_chips, chips_per_bit=settings.min_chips,
-                             slots=cap["channel_bits"] if settings.ecc in ("auto", "conv+rep") else None)
-    except ecc.CapacityError as exc:
-        if not settings.force:
-            raise CapacityExceeded(
-                f"payload of {payload.n_bits} bits exceeds the capacity of this mesh ({sampling.V.shape[0]} vertices): "
-                f"it carries {cap['payload_bits_coded']} "
-                f"payload bits with error correction or {cap['payload_bits_uncoded']} without "
-                f"({plan.size} carriers, {settings.min_chips} chips per bit); use a smaller payload, "
-                f"--ecc none, or force"
-            ) from exc
-        code = ecc.Code("none", payload.n_bits, 0, payload.n_bits)
+    code = payload_code(settings, payload.n_bits, cap, sampling.V.shape[0])
     salt = mesh_salt(sampling.V, sampling.F)
+    key = keys.stretch_key(key, salt)  # scrypt once per (key, salt); every keyed value derives from it
     n_channel = code.n_coded
-    if plan.size - max(1, int(round(settings.pilot_fraction * plan.size))) < n_channel:
+    layer = short_layer(settings, key, payload, plan.size)
+    n_layer = layer["code"].n_coded if layer else 0
+    n_free = plan.size - max(1, int(round(settings.pilot_fraction * plan.size)))
+    if n_free - (spread.layer_chips(plan.size, settings.layer_fraction) if layer else 0) < n_channel:
         raise CapacityExceeded(f"{n_channel} channel bits need more than the {plan.size} carriers of this mesh")
-    layout = spread.chip_layout(key, salt, plan.size, n_channel, settings.pilot_fraction)
+    layout = spread.chip_layout(key, salt, plan.size, n_channel, settings.pilot_fraction, n_layer=n_layer,
+                                layer_fraction=settings.layer_fraction)
     bits = code.encode(payload.bits)
+    if layer:
+        bits = np.concatenate([bits, layer["code"].encode(layer["bits"])])
     field = spread.synthesize_field(transform, plan, layout, bits)
     if settings.refine:
         field = spread.refine_field(transform, channel, plan, layout, bits, field, iterations=settings.refine)
@@ -239,6 +347,8 @@ def embed_spread(sampling: SphericalSampling, transform, payload: Payload, key, 
     header = _base_header(sampling, transform, settings, payload, salt, "spread", key)
     header.update(code=code.describe(), pilot_fraction=float(settings.pilot_fraction), n_channel=int(n_channel),
                   carriers=int(plan.size), bands=plan.bands, chip_scale=float(scale))
+    if layer:
+        header["layers"] = [layer_description(layer, settings)]
     arrays = _sampling_arrays(sampling)
     arrays.update(carriers=plan.index.astype("<i8"), amplitude=plan.amplitude.astype("<f8"),
                   weight=plan.weight.astype("<f8"))
@@ -254,6 +364,8 @@ def embed_spread(sampling: SphericalSampling, transform, payload: Payload, key, 
         "bands": plan.bands,
         "seconds": time.perf_counter() - t0,
     }
+    if layer:
+        report["short_id"] = layer["id"]
     return disp, WatermarkRecord(header, arrays), report
 
 
@@ -265,11 +377,19 @@ def _paper_F(magnitude: np.ndarray, kind: str, j: int) -> np.ndarray:
 
 
 def embed_paper(sampling: SphericalSampling, transform, payload: Payload, key, settings: EmbedSettings = EmbedSettings()):
-    """The paper's rule (eq. 3.13/3.14) on the geometry coefficients; same outputs as :func:`embed_spread`."""
+    """The paper's rule (eq. 3.13/3.14) on the geometry coefficients; same outputs as :func:`embed_spread`.
+
+    ``w = s_k b_{j(k)}`` with the keyed signs ``s`` and interleaving ``j`` of
+    :func:`meshmark.plugins.watermark.spread.chip_layout`: a keyed pilot share
+    (``settings.pilot_fraction``) of the coefficients carries ``b = +1``, the others the payload
+    bits. Extraction correlates the pilot with the keyed signs (a calibrated, keyed detection) and
+    decodes the bits from the others; the record holds no part of the keyed layout.
+    """
     t0 = time.perf_counter()
     channel = Channel.from_sampling(sampling)
     coeffs = transform.analyze(sampling.P)
     salt = mesh_salt(sampling.V, sampling.F)
+    key = keys.stretch_key(key, salt)  # scrypt once per (key, salt); every keyed value derives from it
     bands = [b for b in transform.bands]
     details = sorted({b.level for b in bands if b.kind == "detail"}, reverse=True)
     index, weight = [], []
@@ -283,11 +403,13 @@ def embed_paper(sampling: SphericalSampling, transform, payload: Payload, key, s
     weight = np.concatenate(weight)
     keep = weight > 0
     index, weight = index[keep], weight[keep]
-    if index.size < payload.n_bits:
-        raise CapacityExceeded(f"payload of {payload.n_bits} bits exceeds the {index.size} coefficients")
-    slot = np.arange(index.size) % payload.n_bits
-    slot = slot[keys.keyed_permutation(key, "interleave", index.size, salt=salt)]
-    w = 1.0 - 2.0 * payload.bits[slot].astype(np.float64)
+    n_pilot = max(1, int(round(settings.pilot_fraction * index.size)))
+    if index.size - n_pilot < payload.n_bits:
+        raise CapacityExceeded(
+            f"payload of {payload.n_bits} bits exceeds the {index.size - n_pilot} data coefficients of this mesh "
+            f"({index.size} carriers, {n_pilot} of them the keyed pilot); use a shorter payload (--message, --bits)")
+    layout = spread.chip_layout(key, salt, index.size, payload.n_bits, settings.pilot_fraction)
+    w = layout.signs * np.where(layout.pilot, 1.0, 1.0 - 2.0 * payload.bits[np.maximum(layout.slot, 0)])
     direction = coeffs[index] / np.maximum(np.linalg.norm(coeffs[index], axis=1, keepdims=True), 1e-300)
     delta = np.zeros_like(coeffs)
     delta[index] = (weight * w)[:, None] * direction
@@ -297,9 +419,9 @@ def embed_paper(sampling: SphericalSampling, transform, payload: Payload, key, s
     disp *= scale
     header = _base_header(sampling, transform, settings, payload, salt, "paper", key)
     header.update(code={"kind": "none", "n_payload": payload.n_bits, "crc_width": 0, "n_coded": payload.n_bits},
-                  g=float(scale), carriers=int(index.size))
+                  g=float(scale), carriers=int(index.size), pilot_fraction=float(settings.pilot_fraction))
     arrays = _sampling_arrays(sampling)
-    arrays.update(carriers=index.astype("<i8"), weight=weight.astype("<f8"), slot=slot.astype("<i8"))
+    arrays.update(carriers=index.astype("<i8"), weight=weight.astype("<f8"))
     report = {"embedder": "paper", "payload_bits": payload.n_bits, "capacity_bits": int(index.size),
               "channel_bits": payload.n_bits, "carriers": int(index.size), "code": "none",
               "rms_rel": float(channel.rms(disp) / channel.diagonal), "seconds": time.perf_counter() - t0}

@@ -15,11 +15,11 @@ import numpy as np
 from meshmark.plugins.watermark import ecc, keys, spread
 from meshmark.plugins.watermark.channel import measure_normal_displacement, smoothed_hosts
 from meshmark.plugins.watermark.detect import DEFAULT_THRESHOLD, correlation_statistic
-from meshmark.plugins.watermark.embed import WatermarkRecord, transform_from_description
+from meshmark.plugins.watermark.embed import WatermarkRecord, transform_for_record
 from meshmark.plugins.watermark.payload import Payload
 from meshmark.plugins.watermark.record import WrongKeyError
 
-__all__ = ["Extraction", "Reading", "extract_marks", "read_suspect", "decode_reading", "check_key", "RegistrationRefused"]
+__all__ = ["Extraction", "Reading", "extract_marks", "read_suspect", "decode_reading", "null_trial_key", "check_key", "RegistrationRefused"]
 
 
 class RegistrationRefused(ValueError):
@@ -39,11 +39,20 @@ class Extraction:
     p_value, log10_p, z : float
         Detection statistic and its false-alarm probability.
     bits_out : (n,) int8
-        Decoded payload bits (-1 where not decoded).
+        The decoder's payload bits, verified or not (-1 where not decoded); see
+        :attr:`payload_readable` before trusting them.
+    payload : Payload or None
+        The payload rebuilt from ``bits_out`` (its text may be garbled when not readable: use
+        :attr:`message`, which is None then).
+    crc_ok : bool or None
+        The CRC verdict; None when the code has no CRC.
     bits_in : (n,) uint8 or None
         The embedded payload when known (pipelines pass it on to compute the BER).
     channel_ber : float or None
         Raw channel bit error rate before decoding (when bits_in is known).
+    layers : list of dict
+        :func:`decode_layers`: the full payload, then the short layer of a layered record
+        (``{"bits", "decoded", "id"}``); see :meth:`layer_summary`.
     """
 
     decoded: bool
@@ -61,10 +70,43 @@ class Extraction:
     bits_in: np.ndarray | None = None
     channel_ber: float | None = None
     threshold: float = DEFAULT_THRESHOLD
+    layers: list = dataclasses.field(default_factory=list)
+
+    @property
+    def payload_readable(self) -> bool:
+        """Whether the decoded payload is the embedded one: the mark is detected and its CRC holds."""
+        return bool(self.decoded and self.detected and self.crc_ok is True and self.payload is not None)
+
+    @property
+    def payload_reason(self) -> str:
+        """Why the payload is not readable ("" when it is)."""
+        if self.payload_readable:
+            return ""
+        if not self.decoded:
+            return f"not decoded: {self.reason}" if self.reason else "not decoded"
+        if not self.detected:
+            return f"the mark of this key is not detected (p = {self.p_value:.3g} >= threshold {self.threshold:g})"
+        if self.crc_ok is False:
+            return ("detected, payload unreadable: the decoded payload fails its CRC (too damaged to decode); "
+                    "the mark's presence is still proven by the p-value")
+        return ("detected, payload unverifiable: this record's code has no CRC (embedded with --ecc none or the "
+                "paper embedder), so a garbled payload cannot be told from the real one; raw bits in 'bits'")
 
     @property
     def message(self) -> str | None:
-        return self.payload.text if self.payload is not None and self.payload.kind == "text" else None
+        """The text message, only when :attr:`payload_readable` (never a garbled text shown as found)."""
+        if self.payload_readable and self.payload.kind == "text":
+            return self.payload.text
+        return None
+
+    def layer_summary(self) -> list:
+        """``[{"bits", "decoded"}, ...]``: the full payload (decoded = :attr:`payload_readable`),
+        then each short layer (decoded when its CRC holds and its identifier is the record's,
+        with ``"id"`` the identifier read, hex, or None)."""
+        n = self.layers[0]["bits"] if self.layers else int(self.bits_out.size)
+        short = [{"bits": x["bits"], "decoded": bool(x["decoded"] and self.decoded), "id": x.get("id")}
+                 for x in self.layers[1:]]
+        return [{"bits": n, "decoded": self.payload_readable}, *short]
 
     def bit_string(self) -> str:
         return "".join("1" if b == 1 else "0" if b == 0 else "?" for b in self.bits_out.tolist())
@@ -81,6 +123,8 @@ class Extraction:
             "threshold": self.threshold,
             "bits": self.bit_string(),
             "message": self.message,
+            "payload_readable": self.payload_readable,
+            "layers": self.layer_summary(),
             "crc_ok": self.crc_ok,
             "registration": reg,
             "erased_fraction": self.erased_fraction,
@@ -88,6 +132,8 @@ class Extraction:
         }
         if self.reason:
             out["reason"] = self.reason
+        if not self.payload_readable:
+            out["payload_reason"] = self.payload_reason
         if self.bits_in is not None and self.decoded:
             errors = int(np.sum(self.bits_out != self.bits_in.astype(np.int8)))
             out.update(bit_errors=errors, ber=errors / max(1, self.bits_in.size), channel_ber=self.channel_ber)
@@ -96,7 +142,7 @@ class Extraction:
 
 def check_key(record: WatermarkRecord, key) -> bool:
     """Does *key* match the record's key check (a salted HMAC; the key itself is never stored)?"""
-    return keys.verify_key(key, record.salt, record.header["key_check"])
+    return keys.verify_key(record.stretched_key(key), record.salt, record.header["key_check"])
 
 
 def _refused(record: WatermarkRecord, registration: dict, reason: str, t0: float, bits_in, threshold) -> Extraction:
@@ -118,6 +164,7 @@ class Reading:
     points: np.ndarray
     host_steps: int
     erased_fraction: float
+    cache: dict = dataclasses.field(default_factory=dict, repr=False)  # key-independent measurements
 
 
 def read_suspect(V: np.ndarray, F: np.ndarray, record: WatermarkRecord, *, erasure_rel: float = 5e-3,
@@ -148,41 +195,121 @@ def read_suspect(V: np.ndarray, F: np.ndarray, record: WatermarkRecord, *, erasu
 
 
 def decode_reading(reading: Reading, record: WatermarkRecord, key, *, bits_in=None, transform=None):
-    """The keyed part of extraction: correlate, detect, decode. Returns ``(detection, bits, crc_ok, soft)``."""
+    """The keyed part of extraction: correlate, detect, decode.
+
+    Returns ``(detection, bits, crc_ok, soft, code)``. The reading is key-independent, so null
+    trials read a suspect once and call this per key. ``bits_in`` is accepted for callers that
+    know the payload but never used: a detection fed the expected (or the decoded) bits would
+    not be calibrated.
+    """
+    key = record.stretched_key(key)  # the record's scrypt stretching (cached per process)
     h, a = record.header, record.arrays
     if transform is None:
-        transform = transform_from_description(h["transform"], h["sampling"]["base"], int(h["sampling"]["level"]))
+        transform = transform_for_record(record)
     code = ecc.code_from_description(h["code"])
     carriers = np.asarray(a["carriers"])
     if h["embedder"] == "spread":
         plan = spread.CarrierPlan(carriers, np.asarray(a["amplitude"]), np.asarray(a["weight"]), h["bands"])
-        layout = spread.chip_layout(key, record.salt, plan.size, int(h["n_channel"]), float(h["pilot_fraction"]))
-        values = spread.chip_values(transform, plan, reading.field)
-        weights = spread.combining_weights(values, plan, spread.band_index(plan))
+        layout = spread.chip_layout(key, record.salt, plan.size, int(h["n_channel"]), float(h["pilot_fraction"]),
+                                    **_layer_layout(h))
+        cache_key = ("spread", h["salt"], plan.size)
+        if cache_key not in reading.cache:  # key-independent: computed once per reading and record
+            values = spread.chip_values(transform, plan, reading.field)
+            reading.cache[cache_key] = values, spread.combining_weights(values, plan, spread.band_index(plan))
+        values, weights = reading.cache[cache_key]
         pilot = layout.pilot
         det = correlation_statistic(layout.signs[pilot], values[pilot], weights[pilot])
         soft = spread.soft_bits(values, plan, layout, weights)
     elif h["embedder"] == "paper":
-        P = record.sample_points()
-        ref = transform.analyze(P)
-        sus = transform.analyze(np.where(reading.valid[:, None], reading.points, P))
-        direction = ref[carriers] / np.maximum(np.linalg.norm(ref[carriers], axis=1, keepdims=True), 1e-300)
-        proj = np.einsum("ij,ij->i", sus[carriers] - ref[carriers], direction)
-        slot = np.asarray(a["slot"])
-        soft = np.bincount(slot, weights=proj * np.asarray(a["weight"]), minlength=code.n_coded)
-        expected = bits_in if bits_in is not None else (soft < 0).astype(np.uint8)
-        signs = 1.0 - 2.0 * np.asarray(expected)[slot].astype(np.float64)
-        det = correlation_statistic(signs, proj, np.asarray(a["weight"]))
+        det, soft = _paper_statistics(reading, record, key, transform, code)
     else:
         raise ValueError(f"record names an unknown embedder {h['embedder']!r}")
-    bits, crc_ok = code.decode(soft)
+    bits, crc_ok = code.decode(soft[:code.n_coded])  # the short layer's soft values follow the payload's
     return det, bits, crc_ok, soft, code
 
 
-def combined_p_value(det, crc_ok: bool | None, crc_width: int) -> tuple[float, float]:
+def _layer_layout(header: dict) -> dict:
+    """``chip_layout`` arguments of the record's short layer (none for a single-layer record)."""
+    layers = header.get("layers") or []
+    if not layers:
+        return {}
+    if len(layers) != 1 or layers[0].get("kind") != "short-id":
+        raise ValueError(f"record names layers this meshmark does not read: {[x.get('kind') for x in layers]}")
+    return {"n_layer": int(layers[0]["code"]["n_coded"]), "layer_fraction": float(layers[0]["fraction"])}
+
+
+def decode_layers(soft: np.ndarray, record: WatermarkRecord, code, crc_ok: bool | None) -> list:
+    """What each layer of the payload gave: ``[{"bits", "decoded"}, ...]``, the full payload first.
+
+    The full payload counts as decoded when its CRC holds (:attr:`Extraction.payload_readable`
+    also asks for the detection). A short layer (``layers`` in the record) is decoded when its own
+    CRC holds and its identifier is the one the record names (``"id"``, hex); ``"id"`` is the
+    identifier read when its CRC holds, else None.
+    """
+    out = [{"bits": int(code.n_payload), "decoded": crc_ok is True}]
+    for layer in record.header.get("layers") or []:
+        layer_code = ecc.code_from_description(layer["code"])
+        bits, ok = layer_code.decode(soft[code.n_coded:code.n_coded + layer_code.n_coded])
+        read = np.packbits(bits).tobytes().hex() if ok else None
+        out.append({"bits": int(layer_code.n_payload), "decoded": bool(ok and read == layer["id"]), "id": read,
+                    "crc_width": int(layer_code.crc_width)})
+    return out
+
+
+def _paper_statistics(reading: Reading, record: WatermarkRecord, key, transform, code):
+    """Detection and soft bits of the ``paper`` embedder: keyed pilot correlation, keyed decoding.
+
+    Each carrier's measurement is the suspect's coefficient minus the reference's, along the
+    reference coefficient's direction (the direction the rule moved it). The key gives the pilot
+    share, the signs and the interleaving (:func:`spread.chip_layout`); the weights are the rule's
+    amplitude ``F(γ)`` over the band's measured RMS (on the synthetic shape this beat ``F`` alone,
+    ``F`` over the variance and uniform weights in both detection and bit errors). They use
+    |measurements| and band membership only, never the keyed signs, so the pilot statistic keeps
+    its null distribution.
+    """
+    h, a = record.header, record.arrays
+    if "pilot_fraction" not in h:
+        raise ValueError("this record was written by an older paper embedder whose detection did not use the key "
+                         "(its p-value is not calibrated); embed the mesh again to get a keyed record")
+    carriers = np.asarray(a["carriers"])
+    cache_key = ("paper", h["salt"], carriers.size)
+    proj = reading.cache.get(cache_key)
+    if proj is None:  # key-independent: computed once per reading and record
+        P = record.sample_points()
+        ref = transform.analyze(P)[carriers]
+        sus = transform.analyze(np.where(reading.valid[:, None], reading.points, P))[carriers]
+        direction = ref / np.maximum(np.linalg.norm(ref, axis=1, keepdims=True), 1e-300)
+        proj = reading.cache[cache_key] = np.einsum("ij,ij->i", sus - ref, direction)
+    layout = spread.chip_layout(key, record.salt, carriers.size, code.n_coded, float(h["pilot_fraction"]))
+    starts = np.array([b.index.start for b in transform.bands])
+    band_of = np.searchsorted(starts, carriers, side="right") - 1
+    sigma2 = np.bincount(band_of, weights=proj**2, minlength=starts.size) / np.maximum(
+        np.bincount(band_of, minlength=starts.size), 1)
+    weights = np.asarray(a["weight"]) / np.sqrt(sigma2[band_of] + 1e-300)
+    pilot = layout.pilot
+    det = correlation_statistic(layout.signs[pilot], proj[pilot], weights[pilot])
+    y = proj * layout.signs * weights
+    soft = np.bincount(layout.slot[~pilot], weights=y[~pilot], minlength=code.n_coded)
+    return det, soft
+
+
+def null_trial_key(record: WatermarkRecord, label: str):
+    """A random wrong key for *record*, for false-alarm experiments only (no work factor).
+
+    For a record with key stretching this is :func:`keys.trial_key` (distributed as the stretch of
+    an unknown key, without one scrypt per trial); for an older record the label itself.
+    """
+    kdf = record.header.get("kdf", "hkdf-sha256")
+    if kdf == "hkdf-sha256":
+        return f"null trial {label}"
+    return keys.trial_key(label, record.salt, keys.ScryptParams.from_description(kdf))
+
+
+def combined_p_value(det, crc_ok: bool | None, crc_width: int, layers: list | None = None) -> tuple[float, float]:
     """The detection p-value: the pilot correlation's, times ``2**-crc_width`` when the CRC holds.
 
-    The pilot chips and the payload chips are disjoint with independent keyed signs, so under the
+    The pilot chips and the payload chips (and a short layer's: *layers*, from :func:`decode_layers`,
+    each decoded one counting its CRC too) are disjoint with independent keyed signs, so under the
     null hypothesis (no mark of this key) the pilot statistic and the event "the decoded payload
     passes its CRC" (chance ``2**-crc_width`` for an unmarked reading) are independent; their joint
     probability is the product. (For products below ``2**-crc_width`` the reported value may be
@@ -192,6 +319,9 @@ def combined_p_value(det, crc_ok: bool | None, crc_width: int) -> tuple[float, f
     log10_p = float(det.log10_p)
     if crc_ok and crc_width:
         log10_p -= crc_width * math.log10(2.0)
+    for layer in (layers or [])[1:]:  # short layers: disjoint chips, their own CRC (chance 2**-width too)
+        if layer["decoded"]:
+            log10_p -= layer["crc_width"] * math.log10(2.0)
     return float(10.0 ** log10_p) if log10_p > -300 else 0.0, log10_p
 
 
@@ -217,8 +347,10 @@ def extract_marks(
     record : WatermarkRecord
     key : str
     registration : dict, optional
-        ``{kind, residual_rel, converged, ...}`` from the registration stage; a suspect whose
-        registration did not converge is not decoded.
+        ``{kind, residual_rel, converged, decodable, candidates, ...}`` from the registration stage; a
+        suspect no pose explains (``decodable`` False; ``converged`` when absent) is not decoded. With
+        several ``candidates`` (poses of a symmetric reference) each is read, the strongest detection
+        kept and its p-value multiplied by their number.
     threshold : float
         Detection threshold on the p-value.
     erasure_rel : float
@@ -246,18 +378,35 @@ def extract_marks(
     bits_in = None if bits_in is None else np.asarray(bits_in, dtype=np.uint8)
     if verify_key and not check_key(record, key):
         raise WrongKeyError("wrong key: this key does not match the record's key check")
-    if registration and not registration.get("converged", True):
-        return _refused(record, registration, f"registration did not converge (residual "
-                        f"{registration.get('residual_rel', float('nan')):.3g} of the diagonal); refusing to decode",
-                        t0, bits_in, threshold)
+    if registration and not registration.get("decodable", registration.get("converged", True)):
+        return _refused(record, registration, f"registration did not converge: no pose explains the suspect "
+                        f"(residual {registration.get('residual_rel', float('nan')):.3g} of the diagonal); "
+                        "refusing to decode", t0, bits_in, threshold)
+    poses = registration.pop("candidates", None) or []
+    if len(poses) > 1:  # symmetric reference: read every candidate pose, keep the strongest, p x k (Bonferroni)
+        inverse = np.linalg.inv(np.asarray(registration["matrix"], dtype=float))
+        tried = []
+        for k, pose in enumerate(poses):
+            A = np.asarray(pose, dtype=float) @ inverse
+            tried.append(extract_marks(V @ A[:3, :3].T + A[:3, 3], F, record, key, registration={**registration, "pose": k},
+                                       threshold=threshold, erasure_rel=erasure_rel, clip_rel=clip_rel,
+                                       verify_key=False, bits_in=bits_in, host_search=host_search))
+        best = min(tried, key=lambda found: found.log10_p)
+        best.log10_p = min(0.0, best.log10_p + math.log10(len(poses)))
+        best.p_value = float(10.0**best.log10_p) if best.log10_p > -300 else 0.0
+        best.detected = bool(best.p_value < threshold)
+        best.registration["poses_tried"] = len(poses)
+        best.seconds = time.perf_counter() - t0
+        return best
     reading = read_suspect(V, F, record, erasure_rel=erasure_rel, clip_rel=clip_rel, host_search=host_search)
     det, bits, crc_ok, soft, code = decode_reading(reading, record, key, bits_in=bits_in)
     channel_ber = None
     if bits_in is not None:
-        channel_ber = float(np.mean((soft < 0).astype(np.uint8) != code.encode(bits_in)))
+        channel_ber = float(np.mean((soft[:code.n_coded] < 0).astype(np.uint8) != code.encode(bits_in)))
     payload = Payload.from_decoded(record.header["payload"], bits)
     registration["host_smoothing_steps"] = reading.host_steps
-    p_value, log10_p = combined_p_value(det, crc_ok, int(code.crc_width))
+    layers = decode_layers(soft, record, code, crc_ok)
+    p_value, log10_p = combined_p_value(det, crc_ok, int(code.crc_width), layers)
     return Extraction(True, bool(p_value < threshold), p_value, log10_p, float(det.z),
                       bits.astype(np.int8), payload, crc_ok, registration, reading.erased_fraction,
-                      time.perf_counter() - t0, "", bits_in, channel_ber, threshold)
+                      time.perf_counter() - t0, "", bits_in, channel_ber, threshold, layers)

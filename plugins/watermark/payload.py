@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -212,8 +211,10 @@ def bits_to_image(bits, shape) -> np.ndarray:
     return (b.reshape(rows, cols) * 255).astype(np.uint8)
 
 
-def write_png(path, array) -> None:
-    """Write a 2-D grayscale image (``uint8`` levels, or bool / 0-1 values) to *path* atomically."""
+def write_png(path, array, *, protect=()) -> None:
+    """Write a 2-D grayscale image (``uint8`` levels, or bool / 0-1 values) to *path* atomically.
+
+    An existing file is replaced; the files of *protect* (the command's inputs) never are."""
     from PIL import Image
 
     a = np.asarray(array)
@@ -225,17 +226,10 @@ def write_png(path, array) -> None:
         a = a.astype(np.uint8)
     else:
         raise ValueError(f"image must hold uint8 levels or 0/1 values, got dtype {a.dtype}")
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            Image.fromarray(np.ascontiguousarray(a)).save(fh, format="PNG")
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    from meshmark.flow.files import write_file
+
+    image = Image.fromarray(np.ascontiguousarray(a))
+    write_file(Path(path), lambda fh: image.save(fh, format="PNG"), force=True, inputs=tuple(protect))
 
 
 def parse_bits(text: str) -> np.ndarray:

@@ -25,7 +25,7 @@ import numpy as np
 from meshmark.plugins.watermark import keys
 from meshmark.plugins.watermark.channel import Channel
 
-__all__ = ["CarrierPlan", "ChipLayout", "band_gains", "plan_carriers", "chip_layout", "synthesize_field",
+__all__ = ["CarrierPlan", "ChipLayout", "band_gains", "plan_carriers", "chip_layout", "layer_chips", "synthesize_field",
            "soft_bits", "refine_field"]
 
 GAIN_SEED = 0x6D6D  # gains are not secret: a fixed probe keeps them reproducible
@@ -88,41 +88,14 @@ def band_gains(transform, channel: Channel) -> list[dict]:
     fields = transform.synthesize(C)
     back = np.stack([channel.roundtrip(fields[:, j]) for j in range(len(bands))], axis=1)
     analysed = transform.analyze(back)
-    matched = adjoint_synthesis(transform, back)
     out = []
     for j, b in enumerate(bands):
         c = C[b.index, j]
         gain = float(np.dot(analysed[b.index, j], c) / np.dot(c, c))
-        mf_gain = float(np.dot(matched[b.index, j], c) / np.dot(c, c))
         energy = channel.rms(channel.displacement(fields[:, j])) ** 2 / b.size
         out.append({"name": b.name, "kind": b.kind, "level": int(b.level), "size": int(b.size),
-                    "gain": gain, "mf_gain": mf_gain, "energy": float(energy)})
+                    "gain": gain, "energy": float(energy)})
     return out
-
-
-def adjoint_synthesis(transform, field: np.ndarray) -> np.ndarray:
-    """``S^T field``: correlation of a sample field with every synthesis basis function.
-
-    This is the matched filter of the chips (the interpolating wavelets' own analysis samples
-    single points and does not average noise; correlating with the primal basis functions does).
-    For the lifted wavelets it runs the lifting steps transposed, in O(N).
-    """
-    X = np.array(field, dtype=np.float64, copy=True)
-    flat = X.ndim == 1
-    if flat:
-        X = X[:, None]
-    ops = getattr(transform, "_ops", None)
-    if ops is None:
-        X = np.asarray(transform.synthesis_matrix()).T @ X
-    else:
-        for _, c, e, P, U in ops():  # synthesis runs these coarse-to-fine; its adjoint fine-to-coarse
-            X[:c] += P.T @ X[c:e]
-            if U is not None:
-                X[c:e] -= U.T @ X[:c]
-    return X[:, 0] if flat else X
-
-
-ENERGY = "gain"
 
 
 def plan_carriers(transform, channel: Channel, *, min_gain: float = 0.05, bands: list[str] | None = None,
@@ -145,35 +118,53 @@ def plan_carriers(transform, channel: Channel, *, min_gain: float = 0.05, bands:
             continue
         rows = np.arange(by_name[b["name"]].index.start, by_name[b["name"]].index.stop)
         index.append(rows)
-        # equal vertex energy per band (coarse bands survive smoothing and simplification best),
-        # or per carrier
-        per_chip = 1.0 / np.sqrt(b["energy"]) / (np.sqrt(rows.size) if ENERGY == "band" else 1.0)
-        if ENERGY == "gain":
-            per_chip *= b["gain"]
-        amplitude.append(np.full(rows.size, per_chip))
-        weight.append(np.full(rows.size, b["mf_gain"] if READ == "matched" else b["gain"]))
+        # equal vertex energy per carrier, times the band's gain: bands that return more of
+        # their energy get more of the budget
+        amplitude.append(np.full(rows.size, (1.0 / np.sqrt(b["energy"])) * b["gain"]))
+        weight.append(np.full(rows.size, b["gain"]))
     if not index:
         gains = ", ".join("{}={:.3f}".format(b["name"], b["gain"]) for b in info)
         raise ValueError(
             f"no band of the {transform.name} transform survives the round trip onto this mesh "
-            f"(gains: {gains}); lower min_gain or use a finer mesh / coarser sampling"
+            f"(gains: {gains}); use a finer mesh, or lower the watermark.embed param min_gain in a pipeline"
         )
     return CarrierPlan(np.concatenate(index), np.concatenate(amplitude), np.concatenate(weight), info)
 
 
-def chip_layout(key, salt: bytes, n_carriers: int, n_channel: int, pilot_fraction: float) -> ChipLayout:
-    """Keyed signs and interleaving: a keyed share of carriers is pilot, the rest cycle over bits."""
+def layer_chips(n_carriers: int, layer_fraction: float) -> int:
+    """Carriers given to the short layer: ``round(layer_fraction × n_carriers)`` (0 for no layer)."""
+    if not 0.0 <= layer_fraction < 1.0:
+        raise ValueError(f"layer_fraction must be in [0, 1), got {layer_fraction!r}")
+    return int(round(layer_fraction * n_carriers))
+
+
+def chip_layout(key, salt: bytes, n_carriers: int, n_channel: int, pilot_fraction: float, *,
+                n_layer: int = 0, layer_fraction: float = 0.0) -> ChipLayout:
+    """Keyed signs and interleaving: a keyed share of carriers is pilot, the rest cycle over bits.
+
+    With a short layer (``n_layer`` channel bits of its own code), a further keyed share of
+    ``layer_fraction`` of the carriers, disjoint from the pilot and the payload's, cycles over the
+    layer's channel bits, numbered after the payload's (slots ``n_channel .. n_channel + n_layer -
+    1``). Without one (``n_layer = 0``) the layout is exactly the single-layer one.
+    """
     if not 0.0 < pilot_fraction < 1.0:
         raise ValueError(f"pilot_fraction must be in (0, 1), got {pilot_fraction!r}")
     n_pilot = max(1, int(round(pilot_fraction * n_carriers)))
-    if n_carriers - n_pilot < n_channel:
-        raise ValueError(f"{n_carriers} carriers leave {n_carriers - n_pilot} chips for {n_channel} channel bits")
+    n_short = layer_chips(n_carriers, layer_fraction) if n_layer else 0
+    if n_layer and n_short < n_layer:
+        raise ValueError(f"the short layer's {n_layer} channel bits need at least as many carriers, "
+                         f"layer_fraction {layer_fraction:g} of {n_carriers} gives {n_short}")
+    if n_carriers - n_pilot - n_short < n_channel:
+        raise ValueError(f"{n_carriers} carriers leave {n_carriers - n_pilot - n_short} chips for {n_channel} "
+                         "channel bits")
     order = keys.keyed_permutation(key, "interleave", n_carriers, salt=salt)
     slot = np.empty(n_carriers, dtype=np.int64)
     slot[order[:n_pilot]] = -1
-    slot[order[n_pilot:]] = np.arange(n_carriers - n_pilot) % n_channel
+    if n_short:
+        slot[order[n_pilot:n_pilot + n_short]] = n_channel + np.arange(n_short) % n_layer
+    slot[order[n_pilot + n_short:]] = np.arange(n_carriers - n_pilot - n_short) % n_channel
     signs = keys.keyed_signs(key, "signs", n_carriers, salt=salt).astype(np.float64)
-    return ChipLayout(signs, slot, int(n_channel))
+    return ChipLayout(signs, slot, int(n_channel + n_layer))
 
 
 def synthesize_field(transform, plan: CarrierPlan, layout: ChipLayout, channel_bits: np.ndarray) -> np.ndarray:
@@ -183,13 +174,8 @@ def synthesize_field(transform, plan: CarrierPlan, layout: ChipLayout, channel_b
     return transform.synthesize(_chip_coefficients(transform, plan, layout, antipodal, ones))[:, 0]
 
 
-READ = "analysis"
-
-
 def chip_values(transform, plan: CarrierPlan, field: np.ndarray) -> np.ndarray:
-    """Carrier values ``(M,)`` of a measured normal field ``(N,)``."""
-    if READ == "matched":
-        return adjoint_synthesis(transform, np.asarray(field, dtype=np.float64))[plan.index]
+    """Carrier values ``(M,)`` of a measured normal field ``(N,)`` (the transform's analysis)."""
     return transform.analyze(np.asarray(field, dtype=np.float64)[:, None])[plan.index, 0]
 
 

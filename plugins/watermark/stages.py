@@ -5,13 +5,17 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
 from meshmark.flow import StageContext, hookimpl, stage
+from meshmark.flow.files import check_outputs, write_group
+from meshmark.flow.templates import format_template
 from meshmark.plugins.mesh import Mesh, bounding_box_diagonal
 from meshmark.plugins.prepare import Prepared, lift_to_input
 from meshmark.plugins.watermark import embed as E
+from meshmark.plugins.watermark import keys
 from meshmark.plugins.watermark import record as R
 from meshmark.plugins.watermark.detect import DEFAULT_THRESHOLD
 from meshmark.plugins.watermark.extract import Extraction, extract_marks
@@ -155,9 +159,45 @@ def _verify(marked: E.Marked, key: str, disp: np.ndarray) -> dict:
     return {"p_value": found.p_value, "log10_p": found.log10_p, "bit_errors": errors, "weak": not found.detected}
 
 
+def domain_min_chips(sampling) -> int:
+    """Chips per channel bit a domain needs at least: the sphere's samples outnumber the mesh's
+    degrees of freedom (8), the spectral domain's carriers are independent (2)."""
+    return int(getattr(sampling, "min_chips", E.EmbedSettings().min_chips))
+
+
+def _domain_report(sampling) -> dict:
+    describe = getattr(sampling, "describe", None)
+    return {"carrier_domain": describe()} if callable(describe) else {}
+
+
 def _embed(embedder, coefficients, prepared, spec: PayloadSpec, key: str, settings: E.EmbedSettings,
            verify: bool = True) -> E.Marked:
+    """Embed on the coefficients' domain; a spherical mark chosen by ``domain.carrier:auto`` that
+    the mesh cannot carry (no band survives, over capacity, no read-back) goes to the spectral
+    domain instead (the report's ``fallback`` says why)."""
+    try:
+        return _embed_on(embedder, coefficients, prepared, spec, key, settings, verify)
+    except Exception as exc:  # noqa: BLE001 - an internal error of the spherical path, too
+        if not getattr(coefficients, "auto", False) or getattr(coefficients, "domain", "") != "sphere":
+            raise
+        from meshmark.plugins.domain.stages import spectral_coefficients
+
+        try:
+            marked = _embed_on(embedder, spectral_coefficients(prepared), prepared, spec, key, settings, verify)
+        except ValueError:
+            if isinstance(exc, E.CapacityExceeded):  # the capacity inspect reported is the sphere's
+                raise exc from None
+            raise
+        marked.report["fallback"] = f"spherical domain: {exc}"
+        return marked
+
+
+def _embed_on(embedder, coefficients, prepared, spec: PayloadSpec, key: str, settings: E.EmbedSettings,
+              verify: bool = True) -> E.Marked:
+    prepared = getattr(coefficients, "prepared", None) or prepared  # the carrier's own preparation, if any
     sampling, transform = coefficients.sampling, coefficients.transform
+    if settings.min_chips == 0:  # the domain's default: 8 on the sphere, 2 on the spectral domain
+        settings = dataclasses.replace(settings, min_chips=domain_min_chips(sampling))
     extra = {}
     if spec.kind == "logo":
         from meshmark.plugins.watermark.channel import Channel
@@ -171,6 +211,7 @@ def _embed(embedder, coefficients, prepared, spec: PayloadSpec, key: str, settin
     else:
         pl = spec.resolve(0)
     disp, record, report = embedder(sampling, transform, pl, key, settings, **extra)
+    report = {**report, "domain": getattr(sampling, "domain", "sphere"), **_domain_report(sampling)}
     marked = _marked(prepared, disp, record, pl, report)
     if verify:
         marked.report["verified"] = _verify(marked, key, disp)
@@ -185,20 +226,39 @@ def _warn_weak(marked: E.Marked, context: StageContext) -> E.Marked:
     return marked
 
 
+@dataclasses.dataclass(frozen=True)
+class KeyStretch:
+    """A key stretch started in the background for one salt (:func:`keys.prestretch`); holds no secret."""
+
+    salt: bytes
+
+
+@stage("watermark.stretch-key", "scrypt")
+def stretch_key(prepared: Prepared, *, key: str) -> KeyStretch:
+    """Start stretching the key (scrypt, 64 MiB) for this mesh's salt in a background thread, so that it
+    runs beside the carrier domain's work (the spherical map) and ``watermark.embed`` finds it done."""
+    salt = E.mesh_salt(prepared.mesh.V, prepared.mesh.F)
+    if key:
+        keys.prestretch(key, salt)
+    return KeyStretch(salt)
+
+
 @stage("watermark.embed", "spread")
 def embed_spread(
     coefficients,
     prepared: Prepared,
     payload: PayloadSpec,
+    stretch: KeyStretch | None = None,
     *,
     key: str,
     target_rms: float = 3e-4,
     ecc: EccKind = "auto",
     pilot_fraction: float = 0.125,
     min_gain: float = 0.15,
-    min_chips: int = 8,
+    min_chips: int = 0,
     force: bool = False,
     verify: bool = True,
+    layer_bits: int = 0,
     context: StageContext,
 ) -> E.Marked:
     """Keyed spread-spectrum mark in the transform's bands, along the surface normals.
@@ -210,10 +270,15 @@ def embed_spread(
     is ``target_rms`` × the bounding-box diagonal. Output: the input mesh (its own vertex order
     and connectivity) with moved vertices, and the record extraction needs. With ``verify`` the
     mark is read back from the marked mesh before anything is written, and a mesh that cannot
-    carry it is refused.
+    carry it is refused. ``min_chips`` 0: the carrier domain's own minimum (8 on the sphere, 2 on
+    the spectral domain). ``layer_bits`` > 0 adds a short layer: a keyed ``layer_bits``-bit ID
+    of the payload with its own CRC on its own quarter of the carriers, which extraction still
+    decodes when the payload cannot be (0: no layer). ``stretch`` (optional, from
+    ``watermark.stretch-key``) only orders the background key stretch before this stage.
     """
-    return _warn_weak(_embed(E.embed_spread, coefficients, prepared, payload, key,
-                             _settings(target_rms, ecc, pilot_fraction, min_gain, min_chips, force), verify), context)
+    settings = dataclasses.replace(_settings(target_rms, ecc, pilot_fraction, min_gain, min_chips, force),
+                                   layer_bits=layer_bits)
+    return _warn_weak(_embed(E.embed_spread, coefficients, prepared, payload, key, settings, verify), context)
 
 
 @stage("watermark.embed", "paper")
@@ -228,29 +293,84 @@ def embed_paper(
     """The paper's rule (eqs. 3.13-3.14): v' = v + g_j F(v) w on the geometry coefficients.
 
     F = (1/j) sqrt(|γ|) on detail bands, log on the approximation band, along each coefficient's
-    own direction; the payload bits repeated over all coefficients by a keyed interleaving; g set by
-    the target RMS distortion.
+    own direction; the payload bits repeated over the coefficients by a keyed interleaving with
+    keyed signs, a keyed pilot share (1/8) for a calibrated detection; g set by the target RMS
+    distortion.
     """
     return _embed(E.embed_paper, coefficients, prepared, payload, key, E.EmbedSettings(target_rms=target_rms, ecc="none"))
 
 
+def marked_mesh_suffixes() -> tuple[str, ...]:
+    """The endings a marked mesh may be written with (those of ``io.write``)."""
+    from meshmark.plugins.io.dispatch import SUPPORTED_EXTENSIONS
+    from meshmark.plugins.io.document import CONTAINER_EXTENSIONS
+    from meshmark.plugins.io.stages import COMPRESSED
+
+    return (*SUPPORTED_EXTENSIONS, *CONTAINER_EXTENSIONS, COMPRESSED)
+
+
+def check_pair_outputs(mesh_path, record_path, *, force: bool = False, inputs=()) -> list:
+    """Check a marked mesh and its record before anything is written (either may be ``None``).
+
+    The mesh's extension must be one ``io.write`` knows; both folders must exist and be writable;
+    neither may be an input (*inputs*, and the running pipeline's) nor, without *force*, exist; they
+    must be two files.
+
+    Raises
+    ------
+    ValueError, FileExistsError, FileNotFoundError, PermissionError
+        What :func:`meshmark.flow.files.check_outputs` raises, naming the file.
+    """
+    return check_outputs([mesh_path, record_path], force=force, inputs=inputs, suffixes={0: marked_mesh_suffixes()})
+
+
 @stage("watermark.write-record", "default")
-def write_record(marked: E.Marked, *, path: str = "{name}.mmrec", key: str, context: StageContext) -> E.Marked:
-    """Write the record (``.mmrec``: versioned, checksummed, keyed MAC, never the key) beside the mesh."""
-    target = context.output_path(path.format(name=marked.mesh.name, key=context.key.replace("/", "_")))
-    R.write_record(target, marked.record.header, marked.record.arrays, key, force=context.force,
-                   salt=marked.record.salt)
-    return dataclasses.replace(marked, report={**marked.report, "record": str(target)})
+def write_record(marked: E.Marked, *, path: str = "{name}.mmrec", key: str, mesh_path: str = "",
+                 binary: bool = True, recompute_normals: bool = False, context: StageContext) -> E.Marked:
+    """Write the record (``.mmrec``: versioned, checksummed, keyed MAC, never the key) beside the mesh.
+
+    With ``mesh_path`` (a template like ``io.write``'s ``path``; ``binary`` and ``recompute_normals`` as
+    there) the marked mesh is
+    written too, as a pair: both outputs are checked first (the mesh's extension, folders, inputs of
+    the run, existing files without ``--force``), then written and renamed together: both files or
+    neither.
+    """
+    fields = {"name": marked.mesh.name, "key": context.key.replace("/", "_")}
+    target = context.output_path(format_template(path, fields, what="path template"))
+    if not mesh_path:
+        R.write_record(target, marked.record.header, marked.record.arrays, key, force=context.force,
+                       salt=marked.record.salt)
+        return dataclasses.replace(marked, report={**marked.report, "record": str(target)})
+    from meshmark.plugins.io.stages import write as write_mesh
+
+    mesh_target = context.output_path(format_template(mesh_path, fields, what="path template"))
+    root = Path(context.run_dir).resolve()
+    for t in (mesh_target, target):  # sub-folders of the run folder are the run's to make
+        if root == t.parent or root in t.parent.parents:
+            t.parent.mkdir(parents=True, exist_ok=True)
+    protect = (marked.mesh.path,) if marked.mesh.path else ()
+    check_pair_outputs(mesh_target, target, force=context.force, inputs=protect)
+    with write_group():
+        mesh = write_mesh(marked.mesh, path=mesh_path, binary=binary, recompute_normals=recompute_normals,
+                          context=context)
+        R.write_record(target, marked.record.header, marked.record.arrays, key, force=context.force,
+                       salt=marked.record.salt)
+    return dataclasses.replace(marked, mesh=mesh, report={**marked.report, "record": str(target),
+                                                          "output": mesh.meta.get("written", str(mesh_target))})
 
 
 @stage("watermark.read-record", "default")
 def read_record(*, path: str, key: str, verify: bool = True, context: StageContext) -> E.WatermarkRecord:
-    """Read and verify a record file (checksum, key check, keyed MAC)."""
+    """Read and verify a record file: its checksum now; its key check and keyed MAC with ``verify`` before
+    ``watermark.extract`` reads the mark, the key stretch (scrypt) running meanwhile in the background."""
     p = context.input_path(path)
-    header, arrays = R.read_record(p, key if verify else None)
+    header, arrays, pending = R.open_record(p)
     if header.get("kind") != E.RECORD_KIND:
         raise R.RecordError(f"{p} is a meshmark record file but not of a watermark (kind {header.get('kind')!r})")
-    return E.WatermarkRecord(header, dict(arrays))
+    if not verify:
+        return E.WatermarkRecord(header, dict(arrays))
+    pending.prestretch(key)
+    return E.WatermarkRecord(header, dict(arrays), pending=pending)
 
 
 @stage("watermark.extract", "default")
@@ -274,6 +394,8 @@ def extract(
     if expected is not None:
         pl = getattr(expected, "payload", expected)
         bits_in = np.asarray(pl.bits)
+    if record.pending is not None:  # the record's key check and HMAC, now that the stretch had time to run
+        record.pending.verify(key)
     reg = suspect.meta.get("registration", {})
     return extract_marks(suspect.V, suspect.F, record, key, registration=reg, threshold=threshold,
                          erasure_rel=erasure_rel, verify_key=verify_key, bits_in=bits_in)
