@@ -3,7 +3,8 @@ and re-meshing case, on stanford-bunny and horse (when ../shared/models is prese
 
 Usage: ``.venv/bin/python benchmarks/bench_register.py [--repeats 3] [--models stanford-bunny horse]``
 
-Prints one row per (model, case): median wall and CPU seconds, kind, residual_rel, converged, and the
+Prints one row per (model, case): median wall and CPU seconds, kind, residual_rel, converged, decodable
+(some pose explains the suspect: the extractor decodes), overlap, candidate poses, and the
 recovery error (max distance of aligned vertices to their originals,
 relative to the bounding-box diagonal) of the ground-truth motion: the original vertices moved by the
 attack's rigid/affine part and mapped back by the recovered matrix.
@@ -27,6 +28,8 @@ from meshmark.plugins.attack import (  # noqa: E402
     apply_preset,
     crop,
     draco,
+    laplacian_smooth,
+    quantize,
     random_similarity,
     reorder,
     rotate,
@@ -83,6 +86,10 @@ def cases():
     out["moved+sqrt3"] = (lambda V, F: subdivide(*moved(V, F), "sqrt3"), truth_moved)
     out["moved+loop"] = (lambda V, F: subdivide(*moved(V, F), "loop"), truth_moved)
     out["moved+draco-11"] = (lambda V, F: draco(*moved(V, F), 11), truth_moved)
+    # past the 2010 strengths (issue 14): partial, heavily smoothed, coarsely quantized suspects
+    out["moved+crop-70%"] = (lambda V, F: crop(*moved(V, F), 0.7, seed=2), truth_moved)
+    out["moved+smooth-100"] = (lambda V, F: laplacian_smooth(*moved(V, F), 100, 0.1), truth_moved)
+    out["moved+quantize-6"] = (lambda V, F: quantize(*moved(V, F), 6), truth_moved)
     return out
 
 
@@ -93,7 +100,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     print(
         f"{'model':15s} {'case':20s} {'wall_s':>7s} {'cpu_s':>7s} {'kind':10s} {'residual':>9s} "
-        f"{'conv':5s} {'recovery':>9s} start"
+        f"{'conv':5s} {'dec':5s} {'overlap':>7s} {'poses':>5s} {'recovery':>9s} start"
     )
     for model in args.models:
         path = MODELS / f"{model}.obj"
@@ -117,7 +124,8 @@ def main(argv=None):
             recovery = f"{np.abs(moved_back - V[used]).max() / diag:9.1e}"
             print(
                 f"{model:15s} {case:20s} {np.median(walls):7.3f} {np.median(cpus):7.3f} {result.kind:10s} "
-                f"{result.residual_rel:9.1e} {str(result.converged):5s} {recovery:>9s} {result.start}",
+                f"{result.residual_rel:9.1e} {str(result.converged):5s} {str(result.decodable):5s} {result.overlap:7.2f} "
+                f"{len(result.candidates):5d} {recovery:>9s} {result.start}",
                 flush=True,
             )
         print(

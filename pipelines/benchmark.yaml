@@ -5,6 +5,9 @@ description: >
   coordinate quantization, similarity transforms, simplification, subdivision, cropping (and Draco,
   the codec users would pick). A 256-bit payload with error correction; BER, detection and
   registration per attack and strength, for any list of models (--set models=[a.obj, b.ply]).
+  Past the 2010 strengths (issue 14): noise 1 %, smoothing x100, quantization to 6 bits, cropping 70 %,
+  Taubin smoothing and isotropic remeshing at 1x and 2x the mean edge length; the MSDM2 surrogate beside
+  Hausdorff and MRMS. The heavy re-extractions (marching cubes, simulated scan) are in benchmark-frontier.
 secrets: [key]
 params:
   title: "meshmark: robustness benchmark (Wang et al., SMI 2010)"
@@ -15,11 +18,13 @@ params:
   ecc: auto
   parameterizer: cmcf
   wavelet: butterfly-lifting
-  noise: [0.0005, 0.001, 0.003, 0.005]
-  smoothing: [5, 10, 30, 50]
-  quantization: [7, 8, 9, 10, 11]
+  noise: [0.0005, 0.001, 0.003, 0.005, 0.01]
+  smoothing: [5, 10, 30, 50, 100]
+  quantization: [6, 7, 8, 9, 10, 11]
   simplification: [0.9, 0.7, 0.5, 0.3, 0.1]
-  cropping: [0.1, 0.3, 0.5]
+  cropping: [0.1, 0.3, 0.5, 0.7]
+  taubin: [10, 50]
+  remeshing: [1.0, 2.0]
 nodes:
   source:
     stage: io.read
@@ -106,11 +111,21 @@ nodes:
     inputs: {mesh: embed.mesh}
     sweep: {bits: [11, 14]}
     tag: attack=draco
+  taubin:
+    stage: attack.taubin
+    inputs: {mesh: embed.mesh}
+    sweep: {iterations: "${taubin}"}
+    tag: attack=taubin
+  remesh:
+    stage: attack.remesh
+    inputs: {mesh: embed.mesh}
+    sweep: {relative: "${remeshing}"}
+    tag: attack=remesh
   # ---- verification ----
   align:
     stage: register.align
     inputs:
-      suspect: [embed.mesh, reorder, noise, smooth, quantize, similarity, translate, rotate, scale, simplify, subdivide, crop, draco]
+      suspect: [embed.mesh, reorder, noise, smooth, quantize, similarity, translate, rotate, scale, simplify, subdivide, crop, draco, taubin, remesh]
       reference: prepare.mesh
   extract:
     stage: watermark.extract
@@ -122,7 +137,11 @@ nodes:
   distortion:
     stage: metric.distortion
     inputs: {marked: embed.mesh, reference: source}
+  perceptual:
+    stage: metric.perceptual
+    impl: msdm2
+    inputs: {marked: embed.mesh, reference: source}
   report:
     stage: report.tables
-    inputs: {row: [ber, distortion]}
+    inputs: {row: [ber, distortion, perceptual]}
     params: {title: "${title}"}

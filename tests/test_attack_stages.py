@@ -17,7 +17,8 @@ def test_stage_names_and_params():
     assert names == {
         "attack.translate", "attack.rotate", "attack.scale", "attack.similarity", "attack.reorder",
         "attack.noise", "attack.smooth", "attack.quantize", "attack.simplify", "attack.subdivide",
-        "attack.crop", "attack.draco", "attack.paper",
+        "attack.crop", "attack.draco", "attack.paper", "attack.taubin", "attack.remesh", "attack.marching-cubes",
+        "attack.scan",
     }
     assert "one of 'loop', 'midpoint', 'sqrt3'" == spec_of(stages.subdivide_stage).params["scheme"].type_name
     assert spec_of(stages.paper_stage).params["name"].type_name.count("'") == 2 * 9

@@ -115,8 +115,9 @@ def test_paper_pipeline_on_a_small_model(tmp_path):
 
 @pytest.mark.slow
 def test_benchmark_pipeline_on_a_small_model(tmp_path):
-    result, run_dir = _run("benchmark", tmp_path, models=["synthetic:4"], noise=[0.001], smoothing=[5],
-                           quantization=[10], simplification=[0.5], cropping=[0.1])
+    # the 2,562-vertex model carries 64 bits with their CRC, not the benchmark's 256 (auto never drops the CRC)
+    result, run_dir = _run("benchmark", tmp_path, models=["synthetic:4"], bits="01" * 32, noise=[0.001],
+                           smoothing=[5], quantization=[10], simplification=[0.5], cropping=[0.1])
     rows = [json.loads(x) for x in (run_dir / "report" / "results.jsonl").read_text().splitlines()]
     attacks = {r.get("attack") for r in rows if "ber" in r}
     assert {"noise", "smooth", "quantize", "simplify", "crop", "subdivide", "draco", "reorder"} <= attacks

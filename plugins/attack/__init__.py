@@ -2,7 +2,8 @@
 
 Modules: :mod:`.geometric` (translate, rotate, scale, random similarity), :mod:`.noise` (uniform noise,
 Laplacian smoothing, quantization), :mod:`.connectivity` (re-ordering, simplification, subdivision,
-cropping), :mod:`.codec` (Draco round trip), :mod:`.presets` (the paper's eight attacks).
+cropping), :mod:`.codec` (Draco round trip), :mod:`.presets` (the paper's eight attacks), :mod:`.remesh` (isotropic
+remeshing), :mod:`.resurface` (marching-cubes re-extraction, simulated scan, Taubin smoothing).
 """
 
 from meshmark.plugins.attack.codec import draco
@@ -10,6 +11,8 @@ from meshmark.plugins.attack.connectivity import crop, reorder, simplify, subdiv
 from meshmark.plugins.attack.geometric import random_similarity, rotate, rotation_matrix, scale, translate
 from meshmark.plugins.attack.noise import laplacian_smooth, quantize, uniform_noise
 from meshmark.plugins.attack.presets import PAPER_ATTACK_VARIANTS, PAPER_ATTACKS, apply_preset
+from meshmark.plugins.attack.remesh import isotropic_remesh, mean_edge_length
+from meshmark.plugins.attack.resurface import marching_cubes_resurface, simulated_scan, taubin_smooth
 
 __all__ = [
     "translate",
@@ -28,4 +31,9 @@ __all__ = [
     "PAPER_ATTACKS",
     "PAPER_ATTACK_VARIANTS",
     "apply_preset",
+    "taubin_smooth",
+    "isotropic_remesh",
+    "mean_edge_length",
+    "marching_cubes_resurface",
+    "simulated_scan",
 ]

@@ -15,6 +15,8 @@ from meshmark.plugins.attack.connectivity import crop, reorder, simplify, subdiv
 from meshmark.plugins.attack.geometric import random_similarity, rotate, scale, translate
 from meshmark.plugins.attack.noise import laplacian_smooth, quantize, uniform_noise
 from meshmark.plugins.attack.presets import apply_preset
+from meshmark.plugins.attack.remesh import isotropic_remesh
+from meshmark.plugins.attack.resurface import marching_cubes_resurface, simulated_scan, taubin_smooth
 from meshmark.plugins.mesh import Mesh
 
 PaperAttack = Literal[
@@ -116,6 +118,40 @@ def paper_stage(mesh: Mesh, *, name: PaperAttack) -> Mesh:
     """One of the paper's eight attacks (section 4.2) by name, or ``subdivide-loop`` (the smoothing reading
     of attack 7)."""
     return _attacked(mesh, apply_preset(mesh.V, mesh.F, name), "paper", preset=name)
+
+
+@stage("attack.taubin", "default")
+def taubin_stage(mesh: Mesh, *, iterations: int, lambda_: float = 0.5, mu: float = -0.53) -> Mesh:
+    """Taubin λ/μ smoothing (non-shrinking low-pass), ``iterations`` pairs of steps."""
+    result = taubin_smooth(mesh.V, mesh.F, iterations, lambda_, mu)
+    return _attacked(mesh, result, "taubin", iterations=iterations, lambda_=lambda_, mu=mu)
+
+
+@stage("attack.remesh", "default")
+def remesh_stage(mesh: Mesh, *, relative: float = 1.0, iterations: int = 5,
+                 implementation: Literal["auto", "numpy", "pymeshlab"] = "auto") -> Mesh:
+    """Isotropic remeshing to ``relative`` x the mean edge length (pymeshlab when installed, else numpy)."""
+    result = isotropic_remesh(mesh.V, mesh.F, relative=relative, iterations=iterations,
+                              implementation=implementation)
+    return _attacked(mesh, result, "remesh", relative=relative, iterations=iterations)
+
+
+@stage("attack.marching-cubes", "default")
+def marching_cubes_stage(mesh: Mesh, *, resolution: int = 128,
+                         field: Literal["winding-number", "signed-distance"] = "winding-number") -> Mesh:
+    """Re-extract the surface by marching cubes from its winding-number grid (``resolution`` cells along
+    the longest side): the FuncEvade attack."""
+    result = marching_cubes_resurface(mesh.V, mesh.F, resolution, field)
+    return _attacked(mesh, result, "marching-cubes", resolution=resolution, field=field)
+
+
+@stage("attack.scan", "default")
+def scan_stage(mesh: Mesh, *, n_points: int = 50000, noise: float = 0.001, resolution: int = 128, seed: int = 0,
+               reconstruction: Literal["winding-number", "poisson"] = "winding-number") -> Mesh:
+    """A simulated scan: surface samples with depth noise (× diagonal), then a reconstructed surface."""
+    result = simulated_scan(mesh.V, mesh.F, n_points, noise, resolution, seed, reconstruction)
+    return _attacked(mesh, result, "scan", n_points=n_points, noise=noise, resolution=resolution, seed=seed,
+                     reconstruction=reconstruction)
 
 
 @hookimpl

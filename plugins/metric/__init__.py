@@ -20,6 +20,7 @@ from meshmark.plugins.metric.fidelity import (
     paper_vertex_snr,
     vertex_snr,
 )
+from meshmark.plugins.metric.perceptual import mean_curvature, msdm2
 from meshmark.plugins.metric.robustness import (
     as_bits,
     bit_error_rate,
@@ -29,6 +30,8 @@ from meshmark.plugins.metric.robustness import (
 )
 
 __all__ = [
+    "msdm2",
+    "mean_curvature",
     "as_bits",
     "bit_errors",
     "bit_error_rate",

@@ -9,6 +9,7 @@ from meshmark.flow import StageContext, hookimpl, stage
 from meshmark.plugins.mesh import Mesh
 from meshmark.plugins.metric.distance import surface_distance_summary, vertex_hausdorff
 from meshmark.plugins.metric.fidelity import compression_ratio, mse_sum, paper_vertex_snr, vertex_snr
+from meshmark.plugins.metric.perceptual import msdm2
 from meshmark.plugins.metric.robustness import as_bits, bit_errors, detection_p_value
 
 
@@ -52,6 +53,22 @@ def distortion(marked: Mesh, reference: Mesh, *, samples: int = 20000, context: 
     if marked.n_vertices == reference.n_vertices:
         row["vertex_hausdorff_rel"] = vertex_hausdorff(reference.V, marked.V, relative=True)
     row["distortion_seconds"] = time.perf_counter() - t0
+    return row
+
+
+@stage("metric.perceptual", "msdm2")
+def perceptual(marked: Mesh, reference: Mesh, *, max_centers: int = 4000, context: StageContext | None = None) -> dict:
+    """Perceptual distortion of *marked* against *reference*: the MSDM2 surrogate of
+    :mod:`meshmark.plugins.metric.perceptual` (multi-scale curvature statistics, 0 = identical).
+
+    Row keys: ``msdm2``, ``perceptual_seconds``.
+    """
+    t0 = time.perf_counter()
+    marked, reference = as_mesh(marked, "marked"), as_mesh(reference, "reference")
+    seed = context.seed if context is not None else 0
+    row = _row_base(reference, context)
+    row["msdm2"] = msdm2(marked.V, marked.F, reference.V, reference.F, max_centers=max_centers, seed=seed)
+    row["perceptual_seconds"] = time.perf_counter() - t0
     return row
 
 

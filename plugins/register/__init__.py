@@ -1,7 +1,9 @@
 """Registration of a suspect mesh onto the reference (robust multi-start + trimmed ICP).
 
 Plain functions on arrays (no engine imports): :func:`align` returns an :class:`Alignment`,
-:func:`apply_transform` applies its matrix.
+:func:`apply_transform` applies its matrix; :class:`RegistrationSettings` holds every knob.
+Modules: :mod:`.icp` (the alignment and its stages), :mod:`.poses` (surface moments, initial poses),
+:mod:`.trimmed` (trimmed point-to-plane ICP and its guards).
 """
 
 from meshmark.plugins.register.icp import (
@@ -9,6 +11,7 @@ from meshmark.plugins.register.icp import (
     CONVERGED_REVERSE_RESIDUAL,
     Alignment,
     RegistrationError,
+    RegistrationSettings,
     align,
     apply_transform,
     surface_moments,
@@ -20,6 +23,7 @@ __all__ = [
     "apply_transform",
     "surface_moments",
     "RegistrationError",
+    "RegistrationSettings",
     "CONVERGED_RESIDUAL",
     "CONVERGED_REVERSE_RESIDUAL",
 ]

@@ -24,7 +24,9 @@ def align_stage(
 
     Returns the suspect with transformed vertices (faces unchanged) and
     ``meta["registration"] = {kind, residual_rel, reverse_residual_rel, converged, matrix, seconds, start,
-    iterations}``; warns (through the context) when the alignment did not converge.
+    iterations, decodable, overlap, candidates, candidate_residuals}`` (``candidates``: the poses to try,
+    ``matrix`` first, then its compositions with the reference's self-symmetries); warns (through the
+    context) when the alignment did not converge, saying whether the extractor will still decode.
     """
     result = align(
         suspect.V,
@@ -45,11 +47,18 @@ def align_stage(
         "seconds": float(result.seconds),
         "start": result.start,
         "iterations": int(result.iterations),
+        "decodable": bool(result.decodable),
+        "overlap": float(result.overlap),
+        "candidates": [m.tolist() for m in result.candidates],
+        "candidate_residuals": [float(r) for r in result.candidate_residuals],
     }
     if not result.converged and context is not None:
         context.warn(
             f"registration of {suspect.name!r} did not converge (residual_rel {result.residual_rel:.2e}, "
-            f"reverse {result.reverse_residual_rel:.2e}, threshold {converged_residual:.1e})"
+            f"reverse {result.reverse_residual_rel:.2e}, overlap {result.overlap:.2f}, threshold "
+            f"{converged_residual:.1e}); "
+            + ("decoding anyway: the mark's statistic judges the pose" if result.decodable else
+               "no pose explains the suspect")
         )
     return suspect.replace(
         V=apply_transform(suspect.V, result.matrix), F=suspect.F.copy(), meta={"registration": info}
