@@ -361,6 +361,36 @@ def uniform_adjacency(F: np.ndarray, n_vertices: int) -> sp.csr_matrix:
     return A
 
 
+def umbrella_operator(F: np.ndarray, n_vertices: int) -> tuple[sp.csr_matrix, np.ndarray]:
+    """The uniform (umbrella) averaging operator of Laplacian smoothing: ``(W @ V)[i]`` is the mean of
+    vertex ``i``'s neighbours.
+
+    Parameters
+    ----------
+    F : (m, 3) int64
+    n_vertices : int
+
+    Returns
+    -------
+    W : (n, n) sparse
+        Row-normalized :func:`uniform_adjacency` (zero rows for isolated vertices).
+    has_neighbours : (n,) bool
+    """
+    A = uniform_adjacency(F, n_vertices)
+    degree = np.asarray(A.sum(axis=1)).reshape(-1)
+    has = degree > 0
+    return sp.diags(np.where(has, 1.0 / np.maximum(degree, 1), 0.0)) @ A, has
+
+
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    """A rotation ``(3, 3)`` drawn uniformly from SO(3) (QR of a Gaussian matrix, sign-fixed, det +1)."""
+    Q, R = np.linalg.qr(rng.standard_normal((3, 3)))
+    Q = Q * np.sign(np.diag(R))
+    if np.linalg.det(Q) < 0:
+        Q[:, 0] = -Q[:, 0]
+    return Q
+
+
 def adjacency_lists(F: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
     """Neighbours of every vertex in compressed form: ``indices[indptr[v]:indptr[v + 1]]``, sorted.
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from conftest import star_mesh
 from meshmark.plugins.attack import laplacian_smooth, quantize, uniform_noise
-from meshmark.plugins.attack.noise import uniform_adjacency
+from meshmark.plugins.geometry import uniform_adjacency
 
 
 def mean_uniform_laplacian(V, F):

@@ -112,7 +112,7 @@ def sqrt3_subdivide(V, F, iterations: int = 1) -> tuple[np.ndarray, np.ndarray]:
     Boundary edges are not flipped and boundary vertices are not moved (a simplification of Kobbelt's
     boundary rule).
     """
-    from meshmark.plugins.attack.noise import uniform_adjacency
+    from meshmark.plugins.geometry import uniform_adjacency
 
     V, F = as_mesh_arrays(V, F)
     for _ in range(int(iterations)):

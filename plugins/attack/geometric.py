@@ -8,6 +8,7 @@ All transforms act about the coordinate origin (as the paper's attacks do: "tran
 from __future__ import annotations
 
 import numpy as np
+from meshmark.plugins.geometry import random_rotation
 from meshmark.plugins.mesh import as_mesh_arrays
 
 __all__ = ["translate", "rotate", "scale", "random_similarity", "rotation_matrix", "random_rotation"]
@@ -91,15 +92,6 @@ def scale(V, F, factors) -> tuple[np.ndarray, np.ndarray]:
     if arr.shape != (3,) or not np.isfinite(arr).all() or np.any(arr == 0):
         raise ValueError(f"factors must be one or three finite non-zero numbers, got {factors!r}")
     return V * arr, F.copy()
-
-
-def random_rotation(rng: np.random.Generator) -> np.ndarray:
-    """A rotation drawn uniformly from SO(3) (QR of a Gaussian matrix with sign fix)."""
-    Q, R = np.linalg.qr(rng.standard_normal((3, 3)))
-    Q = Q * np.sign(np.diag(R))
-    if np.linalg.det(Q) < 0:
-        Q[:, 0] = -Q[:, 0]
-    return Q
 
 
 def random_similarity(V, F, seed: int = 0, *, max_log10_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:

@@ -4,11 +4,10 @@ uniform Laplacian smoothing, coordinate quantization."""
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
-from meshmark.plugins.geometry import uniform_adjacency
+from meshmark.plugins.geometry import umbrella_operator
 from meshmark.plugins.mesh import as_mesh_arrays
 
-__all__ = ["uniform_noise", "laplacian_smooth", "quantize", "uniform_adjacency"]
+__all__ = ["uniform_noise", "laplacian_smooth", "quantize"]
 
 
 def uniform_noise(V, F, intensity: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -53,10 +52,7 @@ def laplacian_smooth(V, F, iterations: int = 10, lambda_: float = 0.1) -> tuple[
         raise ValueError(f"iterations must be an integer >= 0, got {iterations!r}")
     if not (0 < lambda_ <= 1):
         raise ValueError(f"lambda_ must be in (0, 1], got {lambda_!r}")
-    A = uniform_adjacency(F, len(V))
-    degree = np.asarray(A.sum(axis=1)).reshape(-1)
-    has = degree > 0
-    W = sp.diags(np.where(has, 1.0 / np.maximum(degree, 1), 0.0)) @ A
+    W, has = umbrella_operator(F, len(V))
     out = V.copy()
     for _ in range(int(iterations)):
         step = W @ out - out

@@ -10,8 +10,7 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-import scipy.sparse as sp
-from meshmark.plugins.geometry import signed_volume, triangle_areas, uniform_adjacency
+from meshmark.plugins.geometry import signed_volume, triangle_areas, umbrella_operator
 from meshmark.plugins.mesh import as_mesh_arrays
 
 __all__ = ["taubin_smooth", "grid_shape", "grid_nodes", "narrow_band_distance", "marching_cubes_resurface", "simulated_scan", "surface_samples"]
@@ -39,10 +38,7 @@ def taubin_smooth(V, F, iterations: int = 10, lambda_: float = 0.5, mu: float = 
         raise ValueError(f"lambda_ must be in (0, 1], got {lambda_!r}")
     if not (mu < 0 and -mu > lambda_):
         raise ValueError(f"mu must be negative with |mu| > lambda_ ({lambda_}), got {mu!r}")
-    A = uniform_adjacency(F, len(V))
-    degree = np.asarray(A.sum(axis=1)).reshape(-1)
-    has = degree > 0
-    W = sp.diags(np.where(has, 1.0 / np.maximum(degree, 1), 0.0)) @ A
+    W, has = umbrella_operator(F, len(V))
     out = V.copy()
     for _ in range(int(iterations)):
         for step in (lambda_, mu):

@@ -10,7 +10,7 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-from meshmark.plugins.geometry import triangle_areas
+from meshmark.plugins.geometry import random_rotation, triangle_areas
 
 __all__ = [
     "surface_moments",
@@ -92,15 +92,6 @@ def fourth_moment_frame(Y: np.ndarray, weights: np.ndarray | None = None) -> np.
     w = r2 if weights is None else r2 * weights
     M = (Y * w[:, None]).T @ Y / max(float(w.sum()), 1e-300)
     return principal_frame(M)
-
-
-def random_rotation(rng: np.random.Generator) -> np.ndarray:
-    """A uniformly distributed rotation ``(3, 3)`` (QR of a Gaussian matrix, sign-fixed, det +1)."""
-    Q, R = np.linalg.qr(rng.standard_normal((3, 3)))
-    Q = Q * np.sign(np.diag(R))
-    if np.linalg.det(Q) < 0:
-        Q[:, 0] = -Q[:, 0]
-    return Q
 
 
 def area_samples(X: np.ndarray, F: np.ndarray, rng: np.random.Generator, n: int = 4000) -> np.ndarray:
