@@ -44,7 +44,9 @@ self-symmetries (a cube-like part) fit equally well in several poses: ``candidat
 The alignment runs in stages, each a small function with its knobs in :class:`RegistrationSettings`:
 normalized frames (:func:`_normalized_frames`), multi-start search (:func:`_best_start` over
 :mod:`.poses`' starts with :class:`_Search`), the identity tie-break (:func:`_prefer_identity`), the
-polish (:func:`_polish`, :mod:`.trimmed`), and the verdict (residuals, overlap, candidate poses).
+polish (:func:`_polish`, :mod:`.trimmed`), the whole-copy check of a pose covering only part of the
+reference (:func:`_prefer_whole_copy`: on a flat surface one-sided residuals reward a copy shrunk onto an
+inner patch), and the verdict (residuals, overlap, candidate poses).
 """
 
 from __future__ import annotations
@@ -159,6 +161,14 @@ class RegistrationSettings:
     symmetry_residual : float
         A rotation is a self-symmetry when the rotated reference stays within this (× diagonal, or twice
         the suspect's residual up to ``converged_residual``) of itself.
+    whole_copy_overlap : float
+        A pose covering less of the reference than this (``Alignment.overlap``) is checked against the
+        whole-copy pose (:func:`_prefer_whole_copy`: scale and centroid from the moments), which on a flat
+        surface the one-sided residual cannot tell from a copy shrunk onto an inner patch.
+    whole_copy_gain : float
+        The whole-copy pose replaces it when it covers at least this much more of the reference ...
+    whole_copy_tie : float
+        ... and its MSE in the suspect's own units (divided by the squared scale) is within this factor.
     """
 
     allow_affine: bool = True
@@ -195,6 +205,9 @@ class RegistrationSettings:
     min_overlap: float = 0.2
     symmetric_poses: bool = True
     symmetry_residual: float = 1e-3
+    whole_copy_overlap: float = 0.9
+    whole_copy_gain: float = 0.25
+    whole_copy_tie: float = 1.5
 
     def validate(self) -> None:
         """Raise :class:`RegistrationError` naming the first setting out of range."""
@@ -208,6 +221,13 @@ class RegistrationSettings:
             raise RegistrationError(f"decodable_residual must be > 0, got {self.decodable_residual!r}")
         if not 0 <= self.min_overlap <= 1:
             raise RegistrationError(f"min_overlap must be in [0, 1], got {self.min_overlap!r}")
+        if not 0 <= self.whole_copy_overlap <= 1:
+            raise RegistrationError(f"whole_copy_overlap must be in [0, 1] (0 turns the whole-copy check off), "
+                                    f"got {self.whole_copy_overlap!r}")
+        if not self.whole_copy_gain > 0:
+            raise RegistrationError(f"whole_copy_gain must be > 0, got {self.whole_copy_gain!r}")
+        if not self.whole_copy_tie >= 1:
+            raise RegistrationError(f"whole_copy_tie must be >= 1, got {self.whole_copy_tie!r}")
 
 
 @dataclasses.dataclass
@@ -346,6 +366,8 @@ class _Search:
         self.frames, self.coarse, self.settings = frames, coarse, settings
         self.scoring_points = coarse[: min(settings.n_score, len(coarse))]
         self.iterations = 0
+        #: the best-scoring similarity start (unit scale, centroids together): a whole-copy guess
+        self.best_start = None
 
     def score(self, candidates) -> np.ndarray:
         """Trimmed nearest-vertex MSE of every ``(label, model, L)`` start (one batched KD-tree query)."""
@@ -393,6 +415,7 @@ def _best_start(search: _Search, rng: np.random.Generator):
     E_s, E_r = principal_frame(fr.C_s), principal_frame(fr.C_r)
     starts = pca_starts(E_s, E_r, perms) + random_starts(E_s, E_r, s.n_random_starts, s.random_start_seed)
     sim_scores = search.score(starts)
+    search.best_start = starts[int(np.argmin(sim_scores))]
     sim_best = search.refine([starts[i] for i in np.argsort(sim_scores)[: s.n_refine]], "similarity")
     chosen_model, chosen = "similarity", sim_best
     sim_rel = np.sqrt(sim_best[3]) / fr.diag if sim_best is not None else np.inf
@@ -462,6 +485,61 @@ def _reverse_residual(fr: _Frames, L, t, n: int, rng, trim: float, rms: float) -
     edge_length = float(np.sqrt(4 / np.sqrt(3) * fr.area_s / len(fr.Fs)) * abs(np.linalg.det(L)) ** (1 / 3))
     covered = (np.abs(d_rev) < 3 * rms + 1e-3 * fr.diag) & (distance < 2 * edge_length + 3 * rms)
     return reverse, float(covered.mean())
+
+
+def _prefer_whole_copy(fr: _Frames, search: _Search, fine, model: str, pose, rng_state):
+    """The whole-copy pose, tried when the chosen one covers only part of the reference.
+
+    One-sided residuals reward shrinking: on a flat surface (a planar open sheet) every similarity that
+    keeps the suspect inside the reference's outline fits, and the residual -- the mark's and the noise's
+    displacement off the plane -- shrinks with the scale, so a copy shrunk onto an inner patch (about
+    half size, covering a third of the reference) beats the true pose. A whole copy has the reference's
+    moments in the normalized frames: scale ``g0`` and the area centroids together. Two such poses get a
+    short coarse run: the chosen rotation rescaled, and the best-scoring similarity start. Those whose
+    MSE in the suspect's own units (divided by the squared scale) stays within ``whole_copy_tie`` of the
+    chosen pose's are polished; the best wins when it still does and covers clearly more of the
+    reference (``whole_copy_gain``). A genuinely cropped suspect fits far worse rescaled and is
+    declined after the coarse run, at little cost.
+
+    ``pose`` is ``(label, L, t, mse, polish iterations, last step, g0, reverse, overlap)``; returns it
+    or the whole-copy one, its iterations added (``rng_state`` reproduces the reverse-residual subsample
+    of the chosen pose)."""
+    s = search.settings
+    label, L, t, mse, _, _, g0, _, overlap = pose
+    if not overlap < s.whole_copy_overlap:
+        return pose
+    guesses = [(g0 / _scale_of(L)) * L] + ([g0 * search.best_start[2]] if search.best_start is not None else [])
+    # a short coarse run from each guess, compared with the chosen pose on the same points, decides
+    # whether a polish is worth it
+    coarse = []
+    for L0 in guesses:
+        L_c, t_c, _, its_c, _ = trimmed_icp(search.coarse, fr.target, L0, np.zeros(3), model=model, trim=s.trim,
+                                            iterations=max(5, s.max_iterations // 2), level="coarse",
+                                            tol=s.start_tolerance, scale_anchor=g0)
+        if is_valid_map(L_c, s.allow_mirror, g0):
+            coarse.append((plane_mse(search.coarse, fr.target, L_c, t_c, s.trim) / _scale_of(L_c) ** 2, L_c, t_c,
+                           its_c))
+    chosen_fair = plane_mse(search.coarse, fr.target, L, t, s.trim) / _scale_of(L) ** 2
+    best = None
+    for _, L_c, t_c, its_c in (c for c in coarse if c[0] <= s.whole_copy_tie * chosen_fair):
+        L_w, t_w, mse_w, its_w, last_w = _polish(fine, fr.target, L_c, t_c, model, g0, s)
+        fair = mse_w / _scale_of(L_w) ** 2
+        if is_valid_map(L_w, s.allow_mirror, g0) and (best is None or fair < best[0]):
+            best = (fair, L_w, t_w, mse_w, its_c + its_w, last_w)
+    if best is None or best[0] > s.whole_copy_tie * mse / _scale_of(L) ** 2:
+        return pose
+    _, L_w, t_w, mse_w, its_w, last_w = best
+    rng = np.random.default_rng()
+    rng.bit_generator.state = rng_state
+    reverse_w, overlap_w = _reverse_residual(fr, L_w, t_w, len(fine), rng, s.reverse_trim, np.sqrt(mse_w))
+    if overlap_w < overlap + s.whole_copy_gain:
+        return pose
+    return (label + "+whole-copy", L_w, t_w, mse_w, pose[4] + its_w, last_w, g0, reverse_w, overlap_w)
+
+
+def _scale_of(L: np.ndarray) -> float:
+    """Cube root of ``|det L|``."""
+    return float(abs(np.linalg.det(L)) ** (1 / 3))
 
 
 def _symmetric_candidates(fr: _Frames, search: _Search, L, t, residual_rel: float, symmetric: bool):
@@ -570,6 +648,11 @@ def align(
     model, chosen = _prefer_identity(search, model, chosen)
     label, L, t, _, g0 = chosen
     L, t, mse, its, last_step = _polish(fine, fr.target, L, t, model, g0, s)
+    rng_state = rng.bit_generator.state
+    reverse_rel, overlap = _reverse_residual(fr, L, t, len(fine), rng, s.reverse_trim, np.sqrt(mse))
+    pose = (label, L, t, mse, its, last_step, g0, reverse_rel, overlap)
+    label, L, t, mse, its, last_step, g0, reverse_rel, overlap = _prefer_whole_copy(
+        fr, search, fine, model, pose, rng_state)
     iterations = search.iterations + its
 
     residual_rel = float(np.sqrt(mse) / fr.diag)
@@ -577,7 +660,6 @@ def align(
     # already far below the threshold (dense suspects such as Loop-subdivided copies creep slowly)
     stable = (last_step < s.settled_step + s.settled_fraction * np.sqrt(mse)
               or residual_rel < s.settled_residual_fraction * s.converged_residual)
-    reverse_rel, overlap = _reverse_residual(fr, L, t, len(fine), rng, s.reverse_trim, np.sqrt(mse))
     matrix = _original_matrix(fr, L, t)
     scale_value = float(abs(np.linalg.det(matrix[:3, :3])) ** (1 / 3))
     if model == "similarity":
