@@ -8,7 +8,11 @@ Prints one row per mesh and the totals against issue 13's goals (95 % / 90 %, 0 
 messages). A *crash* is any exception other than a ``ValueError``/``OSError`` (a refusal); a *wrong
 message* is a text shown as found (detected) that is not the one embedded.
 
-Run: ``.venv/bin/python benchmarks/bench_real_assets.py [--only NAME ...] [--no-attack]``
+With ``--seeds K`` the attack is repeated with K noise seeds per mesh (``seed + i + 1000 t``);
+the attack column then shows the trials read back, and the totals the share of all trials (the
+failures near the noise floor depend on the seed: one seed is a noisy measure).
+
+Run: ``.venv/bin/python benchmarks/bench_real_assets.py [--only NAME ...] [--no-attack] [--seeds K]``
 """
 
 from __future__ import annotations
@@ -56,7 +60,7 @@ def _extract(api, suspect, record: Path):
     return found, shown
 
 
-def run_one(path: Path, tmp: Path, attack: bool, seed: int) -> dict:
+def run_one(path: Path, tmp: Path, attack: bool, seed: int, trials: int = 1) -> dict:
     from meshmark.plugins import api
     from meshmark.plugins.io import read_mesh
     from meshmark.plugins.prepare.topology import topology_report
@@ -83,10 +87,13 @@ def run_one(path: Path, tmp: Path, attack: bool, seed: int) -> dict:
         row["wrong"] += int(shown is not None and shown != MESSAGE)
         if attack and len(V) >= ATTACK_MIN_VERTICES:
             Vm, Fm, _ = read_mesh(out)
-            rng = np.random.default_rng(seed)
-            found, shown = _extract(api, (attacked(Vm, rng), Fm), out.with_suffix(".mmrec"))
-            row["attack"] = shown == MESSAGE
-            row["wrong"] += int(shown is not None and shown != MESSAGE)
+            row["attack_trials"] = []
+            for t in range(trials):
+                rng = np.random.default_rng(seed + 1000 * t)
+                found, shown = _extract(api, (attacked(Vm, rng), Fm), out.with_suffix(".mmrec"))
+                row["attack_trials"].append(shown == MESSAGE)
+                row["wrong"] += int(shown is not None and shown != MESSAGE)
+            row["attack"] = all(row["attack_trials"])
     except Exception as exc:  # noqa: BLE001
         row["crash"] = f"extract {type(exc).__name__}: {exc}"[:110]
         traceback.print_exc()
@@ -105,6 +112,7 @@ def main(argv=None) -> int:
     ap.add_argument("--only", nargs="*", help="file names to run (default: all)")
     ap.add_argument("--no-attack", action="store_true")
     ap.add_argument("--seed", type=int, default=13)
+    ap.add_argument("--seeds", type=int, default=1, help="noise seeds per attacked mesh (default 1)")
     args = ap.parse_args(argv)
     files = [p for p in model_files() if not args.only or p.name in args.only or p.stem in args.only]
     rows = []
@@ -112,9 +120,11 @@ def main(argv=None) -> int:
           f"{'attack':>6s} {'sec':>6s}")
     with tempfile.TemporaryDirectory(prefix="bench-real-") as tmp:
         for i, p in enumerate(files):
-            r = run_one(p, Path(tmp), not args.no_attack, args.seed + i)
+            r = run_one(p, Path(tmp), not args.no_attack, args.seed + i, args.seeds)
             rows.append(r)
             att = "-" if r["attack"] is None else ("yes" if r["attack"] else "NO")
+            if r["attack"] is not None and args.seeds > 1:
+                att = f"{sum(r['attack_trials'])}/{args.seeds}"
             print(f"{r['mesh']:28s} {r['vertices']:7d} {r['parts']:5d} {str(r['genus']):>5s} {r['domain']:>8s} "
                   f"{'yes' if r['accepted'] else 'no':>4s} {'yes' if r['exact'] else 'no':>5s} {att:>6s} "
                   f"{r['seconds']:6.1f}  {r['crash'] or r['refusal']}", flush=True)
@@ -125,6 +135,10 @@ def main(argv=None) -> int:
     if not args.no_attack:
         print(f"read back after similarity + 0.1 % noise, >= {ATTACK_MIN_VERTICES} vertices (goal 90 %): "
               f"{_ratio(rows, lambda r: r['vertices'] >= ATTACK_MIN_VERTICES, lambda r: bool(r['attack']))}")
+        if args.seeds > 1:
+            trials = [t for r in rows if r["vertices"] >= ATTACK_MIN_VERTICES for t in r.get("attack_trials", [False] * args.seeds)]
+            print(f"attack trials read back ({args.seeds} seeds per mesh): {sum(trials)} of {len(trials)} "
+                  f"({100.0 * sum(trials) / max(len(trials), 1):.0f} %)")
     print(f"crashes: {sum(1 for r in rows if r['crash'])} (goal 0); wrong messages shown: "
           f"{sum(r['wrong'] for r in rows)} (goal 0)")
     return 0

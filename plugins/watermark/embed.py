@@ -105,6 +105,9 @@ class EmbedSettings:
     force: bool = False
     layer_bits: int = 0
     layer_fraction: float = 0.25
+    #: "matched" (the sphere's default: :func:`spread.matched_displacement`, no refinement) or
+    #: "synthesis" (the chips synthesized and interpolated onto the vertices, then refined)
+    embedding: str = "matched"
 
 
 def transform_description(transform) -> dict:
@@ -298,6 +301,30 @@ def _base_header(sampling: SphericalSampling, transform, settings: EmbedSettings
     }
 
 
+def _spread_displacement(sampling, transform, channel: Channel, plan: spread.CarrierPlan, layout: spread.ChipLayout,
+                         bits: np.ndarray, settings: EmbedSettings):
+    """The unscaled vertex displacement of the channel bits, the plan it is read with, and its kind.
+
+    On the sphere with ``settings.embedding == "matched"`` (the default): the matched embedding
+    with its measured weights (:func:`spread.matched_displacement`); on 20 marks of five meshes
+    of about 3,000 vertices under 0.1 % noise, 58 of 60 trials read back against 27 of 60 for the
+    synthesized, refined chips (it is not refined: with the untempered area weighting, refining
+    read back 46 of 60 instead of 58).
+    Elsewhere (the spectral domain, ``"synthesis"``): the synthesized chips, refined.
+    """
+    if settings.embedding not in ("matched", "synthesis"):
+        raise ValueError(f"embedding must be 'matched' or 'synthesis', got {settings.embedding!r}")
+    if (settings.embedding == "matched" and getattr(sampling, "domain", "sphere") == "sphere"
+            and spread.supports_matched(transform, channel)):
+        disp = spread.matched_displacement(transform, channel, plan, layout, bits)
+        weight = spread.measured_weights(transform, channel, plan, layout, bits, disp)
+        return disp, dataclasses.replace(plan, weight=weight), "matched"
+    field = spread.synthesize_field(transform, plan, layout, bits)
+    if settings.refine:
+        field = spread.refine_field(transform, channel, plan, layout, bits, field, iterations=settings.refine)
+    return channel.displacement(field), plan, "synthesis"
+
+
 def embed_spread(sampling: SphericalSampling, transform, payload: Payload, key, settings: EmbedSettings = EmbedSettings(),
                  *, planned: tuple[Channel, spread.CarrierPlan] | None = None):
     """Spread-spectrum embedding on a sampled, parameterized (prepared) mesh.
@@ -337,10 +364,7 @@ def embed_spread(sampling: SphericalSampling, transform, payload: Payload, key, 
     bits = code.encode(payload.bits)
     if layer:
         bits = np.concatenate([bits, layer["code"].encode(layer["bits"])])
-    field = spread.synthesize_field(transform, plan, layout, bits)
-    if settings.refine:
-        field = spread.refine_field(transform, channel, plan, layout, bits, field, iterations=settings.refine)
-    disp = channel.displacement(field)
+    disp, plan, embedding = _spread_displacement(sampling, transform, channel, plan, layout, bits, settings)
     rms = channel.rms(disp)
     scale = settings.target_rms * channel.diagonal / max(rms, 1e-300)
     disp *= scale
@@ -360,6 +384,7 @@ def embed_spread(sampling: SphericalSampling, transform, payload: Payload, key, 
         "channel_bits": int(n_channel),
         "carriers": int(plan.size),
         "code": code.kind,
+        "embedding": embedding,
         "rms_rel": float(channel.rms(disp) / channel.diagonal),
         "bands": plan.bands,
         "seconds": time.perf_counter() - t0,

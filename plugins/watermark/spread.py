@@ -15,6 +15,14 @@ one chip ``c_k = a_k s_k b_{j(k)}``:
 
 Extraction correlates the analysed measurement with the same keyed layout, weighting each chip
 by its band's gain (a matched filter), and hands the soft sums to the Viterbi decoder.
+
+On the sphere the default is the *matched* embedding (:func:`matched_displacement`): instead of
+synthesizing the chips and interpolating them onto the vertices, the vertices move along the
+adjoint of the extraction's own linear read-out (read back at the samples, then analyse), so
+each unit of distortion adds as much as it can to the correlations extraction computes (with a
+tempered area weighting: see there). Its per-band gains, measured on the unattacked read-back,
+are the plan's weights (:func:`measured_weights`), so the decoder's combining stays matched.
+Extraction is unchanged.
 """
 
 from __future__ import annotations
@@ -26,7 +34,7 @@ from meshmark.plugins.watermark import keys
 from meshmark.plugins.watermark.channel import Channel
 
 __all__ = ["CarrierPlan", "ChipLayout", "band_gains", "plan_carriers", "chip_layout", "layer_chips", "synthesize_field",
-           "soft_bits", "refine_field"]
+           "soft_bits", "refine_field", "matched_displacement", "measured_weights", "supports_matched"]
 
 GAIN_SEED = 0x6D6D  # gains are not secret: a fixed probe keeps them reproducible
 
@@ -42,7 +50,8 @@ class CarrierPlan:
     amplitude : (M,) float
         Relative chip amplitude (equal vertex-domain energy per chip).
     weight : (M,) float
-        Matched-filter weight (the band's round-trip gain).
+        Matched-filter weight (the band's round-trip gain; for the matched embedding the band's
+        measured read-back gain, :func:`measured_weights`).
     bands : list of dict
         ``{name, level, size, gain, used}`` per band of the transform.
     """
@@ -246,3 +255,51 @@ def refine_field(transform, channel: Channel, plan: CarrierPlan, layout: ChipLay
         boost[weak] *= 1.6
         out = transform.synthesize(_chip_coefficients(transform, plan, layout, antipodal, boost))[:, 0]
     return out
+
+
+def supports_matched(transform, channel: Channel) -> bool:
+    """Whether :func:`matched_displacement` applies: a transform with a linear ``analysis_matrix``
+    and a channel that reads the vertices at the samples (``to_samples``)."""
+    return callable(getattr(transform, "analysis_matrix", None)) and getattr(channel, "to_samples", None) is not None
+
+
+def matched_displacement(transform, channel: Channel, plan: CarrierPlan, layout: ChipLayout,
+                         channel_bits: np.ndarray) -> np.ndarray:
+    """Vertex displacement ``(n, 3)`` (unscaled) along the adjoint of the extraction's read-out.
+
+    Extraction reads chip ``k`` as ``r_k = <a_k, read_back(u)>`` (``a_k`` the analysis row of the
+    carrier). With the keyed chip values ``c`` (:func:`synthesize_field`'s), the displacement
+    ``u = W^-1 Σ_k c_k ∇_u r_k`` (``W`` the normalized vertex areas of the distortion measure)
+    would maximize ``Σ_k c_k r_k`` per unit of area-weighted energy, where synthesizing the chips
+    and interpolating them onto the vertices loses what the vertices cannot carry back. ``W^-1``
+    moves the smallest vertices far (on spot.obj up to 7.7e-3 of the diagonal against the
+    synthesis' 8.7e-4), so the weighting is tempered to ``W^-1/2``: the 99th percentile and the
+    plain RMS of the vertex displacements stay within 20 % of the synthesis' (at most 3× at the
+    largest), and on five meshes of about 3,000 vertices under 0.1 % noise the channel bit error
+    rate falls from 0.22 to 0.13 on the cows (``benchmarks/bench_real_assets.py``), as with ``W^-1``.
+    """
+    antipodal = 1.0 - 2.0 * np.asarray(channel_bits, dtype=np.float64)
+    c = _chip_coefficients(transform, plan, layout, antipodal, np.ones(layout.n_channel))
+    z = np.asarray(transform.analysis_matrix().T @ c).reshape(-1)  # adjoint of the analysis
+    u = channel.to_samples.T @ (z[:, None] * channel.normals)  # adjoint of read_back
+    areas = np.asarray(channel.areas, dtype=np.float64)
+    return u / np.sqrt(np.maximum(areas / max(float(areas.mean()), 1e-300), 1e-12))[:, None]
+
+
+def measured_weights(transform, channel: Channel, plan: CarrierPlan, layout: ChipLayout, channel_bits: np.ndarray,
+                     displacement: np.ndarray) -> np.ndarray:
+    """Per-carrier matched-filter weights ``(M,)``: each band's mean unattacked chip reading over its amplitude.
+
+    The decoder's expected chip is ``weight × amplitude``; for a displacement that is not the
+    synthesis of the chips (:func:`matched_displacement`) the band's round-trip gain is not that
+    mean, so it is measured: ``mean_k(r_k s_k b_k) / amplitude`` over the band's carriers (``b``
+    the channel bit, +1 on the pilot), normalized to a largest weight of 1 and kept positive.
+    """
+    antipodal = 1.0 - 2.0 * np.asarray(channel_bits, dtype=np.float64)
+    expected_sign = layout.signs * np.where(layout.pilot, 1.0, antipodal[np.maximum(layout.slot, 0)])
+    values = chip_values(transform, plan, channel.read_back(displacement)) * expected_sign
+    band = band_index(plan)
+    mean = np.bincount(band, weights=values) / np.maximum(np.bincount(band), 1)
+    w = mean[band] / plan.amplitude
+    top = float(w.max()) if w.size and w.max() > 0 else 1.0
+    return np.maximum(w / top, 1e-6)

@@ -259,6 +259,7 @@ def embed_spread(
     force: bool = False,
     verify: bool = True,
     layer_bits: int = 0,
+    embedding: Literal["matched", "synthesis"] = "matched",
     context: StageContext,
 ) -> E.Marked:
     """Keyed spread-spectrum mark in the transform's bands, along the surface normals.
@@ -275,9 +276,11 @@ def embed_spread(
     of the payload with its own CRC on its own quarter of the carriers, which extraction still
     decodes when the payload cannot be (0: no layer). ``stretch`` (optional, from
     ``watermark.stretch-key``) only orders the background key stretch before this stage.
+    ``embedding`` (sphere only): ``matched`` moves the vertices along the adjoint of the extractor's own
+    read-out; ``synthesis`` interpolates the synthesized sample field onto them (the earlier way).
     """
     settings = dataclasses.replace(_settings(target_rms, ecc, pilot_fraction, min_gain, min_chips, force),
-                                   layer_bits=layer_bits)
+                                   layer_bits=layer_bits, embedding=embedding)
     return _warn_weak(_embed(E.embed_spread, coefficients, prepared, payload, key, settings, verify), context)
 
 
