@@ -28,6 +28,7 @@ import struct
 
 import numpy as np
 import pygltflib
+from meshmark.plugins.geometry import vertex_normals
 from meshmark.plugins.io.common import MeshFormatError
 
 __all__ = ["read_gltf", "render_gltf_document", "write_gltf"]
@@ -305,12 +306,6 @@ def _store(doc, buffers, index, values, path, *, bounds: bool = False):
         acc["max"] = [cast(x) for x in stored.max(axis=0)]
 
 
-def _vertex_normals(P, T):
-    from meshmark.plugins.geometry import vertex_normals
-
-    return vertex_normals(P, T)
-
-
 def _replace_view(doc, buffers, view_index, content: bytes):
     """Put *content* in place of a bufferView's bytes, shifting the views after it in the same buffer."""
     view = doc["bufferViews"][view_index]
@@ -340,7 +335,7 @@ def _draco_encode(doc, buffers, prim, P_local, recompute_normals, path):
             continue
         values = np.ascontiguousarray(by_id[uid]["data"])
         if semantic == "NORMAL" and recompute_normals:
-            values = _vertex_normals(P_local, faces.astype(np.int64))
+            values = vertex_normals(P_local, faces.astype(np.int64))
         if values.dtype.kind == "f":
             values = values.astype(np.float32)
         generic[int(uid)] = values.reshape(values.shape[0], -1)
@@ -370,7 +365,7 @@ def render_gltf_document(document, V: np.ndarray, *, recompute_normals: bool = F
         _store(doc, buffers, block["accessor"], P, None, bounds=True)
         normal = prim.get("attributes", {}).get("NORMAL")
         if recompute_normals and normal is not None:
-            _store(doc, buffers, normal, _vertex_normals(P, _block_triangles(document.F, block)), None)
+            _store(doc, buffers, normal, vertex_normals(P, _block_triangles(document.F, block)), None)
     for i, b in enumerate(doc.get("buffers", [])):
         if b.get("uri") is not None:
             b["uri"] = "data:application/octet-stream;base64," + base64.b64encode(bytes(buffers[i])).decode("ascii")

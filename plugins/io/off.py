@@ -230,7 +230,7 @@ def render_off_document(data: bytes, V_old: np.ndarray, V_new: np.ndarray, *, F:
     begin, end = layout.token_begin[k], layout.token_end[k]
     old, new = V_old, V_new
     if ncol == 6:
-        from meshmark.plugins.io.ply_document import vertex_normals
+        from meshmark.plugins.geometry import vertex_normals
 
         old = np.hstack([V_old, layout.values(begin[:, 3:], end[:, 3:])])
         new = np.hstack([V_new, vertex_normals(V_new, F)])

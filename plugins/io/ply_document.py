@@ -12,30 +12,14 @@ Nothing here imports ``flow``.
 from __future__ import annotations
 
 import numpy as np
+from meshmark.plugins.geometry import vertex_normals
 from meshmark.plugins.io.common import MeshFormatError
 from meshmark.plugins.io.ply import _parse_header, _read_list_element, _scalar_dtype
 from meshmark.plugins.io.textpatch import TextLayout, patch_numbers
 
-__all__ = ["render_ply_document", "vertex_normals"]
+__all__ = ["render_ply_document"]
 
 _NORMALS = ("nx", "ny", "nz")
-
-
-def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Unit area-weighted vertex normals (zero for vertices no triangle uses).
-
-    Parameters
-    ----------
-    V : (n, 3) float64
-    F : (m, 3) int64
-
-    Returns
-    -------
-    (n, 3) float64
-    """
-    from meshmark.plugins.geometry import vertex_normals
-
-    return vertex_normals(V, F)
 
 
 def render_ply_document(data: bytes, V_old: np.ndarray, V_new: np.ndarray, *, F: np.ndarray,

@@ -23,6 +23,7 @@ from __future__ import annotations
 import re
 
 import numpy as np
+from meshmark.plugins.geometry import face_normals
 from meshmark.plugins.io.common import MeshFormatError, fromstring_numbers, normalize_text, parse_numbers
 from meshmark.plugins.io.textpatch import TextLayout, patch_numbers
 
@@ -144,12 +145,6 @@ def _read_ascii(data, path):
     return P.reshape(-1, 3)
 
 
-def _facet_normals(V, F):
-    from meshmark.plugins.geometry import face_normals
-
-    return face_normals(V, F)
-
-
 def write_stl(fh, V: np.ndarray, F: np.ndarray, *, binary: bool = True) -> None:
     """Write STL: binary float32 (default) or ASCII (vertices as float64 shortest repr, normals to 9 digits)."""
     m = F.shape[0]
@@ -160,13 +155,13 @@ def write_stl(fh, V: np.ndarray, F: np.ndarray, *, binary: bool = True) -> None:
             raise ValueError("V has coordinates beyond the float32 range of binary STL (|x| > 3.4e38)")
         rec = np.zeros(m, dtype=_RECORD)
         rec["corners"] = V32[F]
-        rec["normal"] = _facet_normals(V32.astype(np.float64), F)
+        rec["normal"] = face_normals(V32.astype(np.float64), F)
         head = b"binary STL written by meshmark".ljust(80, b" ")
         fh.write(head)
         fh.write(np.array([m], dtype="<u4").tobytes())
         fh.write(rec.tobytes())
         return
-    rows = np.hstack([_facet_normals(V, F), V[F].reshape(m, 9)]).tolist()
+    rows = np.hstack([face_normals(V, F), V[F].reshape(m, 9)]).tolist()
     facet = ("facet normal {:.9g} {:.9g} {:.9g}\nouter loop\nvertex {!r} {!r} {!r}\nvertex {!r} {!r} {!r}\n"
              "vertex {!r} {!r} {!r}\nendloop\nendfacet").format
     out = ["solid meshmark", *[facet(*r) for r in rows], "endsolid meshmark\n"]
@@ -205,7 +200,7 @@ def render_stl_document(data: bytes, V_old: np.ndarray, V_new: np.ndarray, F: np
         if recompute_normals:
             moved = changed.any(axis=(1, 2))
             P = corners[moved].astype(np.float64)
-            rec["normal"][moved] = _facet_normals(P.reshape(-1, 3), np.arange(3 * P.shape[0]).reshape(-1, 3))
+            rec["normal"][moved] = face_normals(P.reshape(-1, 3), np.arange(3 * P.shape[0]).reshape(-1, 3))
         return bytes(out)
     layout = TextLayout(data)
     rows = layout.lines_starting_with(b"vertex")
@@ -220,7 +215,7 @@ def render_stl_document(data: bytes, V_old: np.ndarray, V_new: np.ndarray, F: np
         N_old = layout.values(nb, ne)
         moved = (old != new).any(axis=(1, 2))
         N_new = N_old.copy()
-        N_new[moved] = _facet_normals(V_new, F[moved])
+        N_new[moved] = face_normals(V_new, F[moved])
         begin_all.append(nb)
         end_all.append(ne)
         old_all.append(N_old)
