@@ -25,9 +25,7 @@ import scipy.sparse as sp
 from meshmark.plugins.geometry import vertex_areas
 from meshmark.plugins.sample.sampling import SphericalSampling
 
-__all__ = ["Channel", "measure_normal_displacement", "vertex_areas", "smoothed_hosts", "HOST_SMOOTHING_STEPS"]
-
-HOST_SMOOTHING_STEPS = (0, 1, 2, 3, 5, 7, 10, 14, 20, 25, 30, 40, 50)
+__all__ = ["Channel", "measure_normal_displacement", "SuspectSurface", "vertex_areas"]
 
 
 def _interpolation_matrix(corners: np.ndarray, bary: np.ndarray, n_columns: int) -> sp.csr_matrix:
@@ -124,24 +122,37 @@ def measure_normal_displacement(
     return m, valid, C
 
 
-def smoothed_hosts(V: np.ndarray, F: np.ndarray, steps=HOST_SMOOTHING_STEPS, lambda_: float = 0.1):
-    """Yield ``(k, V_k)``: the reference after ``k`` uniform Laplacian smoothing steps.
+class SuspectSurface:
+    """A suspect mesh with one AABB tree, read at points under small pose changes without rebuilding it.
 
-    Non-blind extraction can subtract a host degraded the way the suspect was: smoothing moves a
-    surface far more than the mark does, so reading the mark against the *smoothed* reference
-    removes that interference (see :func:`plugins.watermark.extract.extract_marks`).
+    ``read(points, normals, max_distance, pose)`` is :func:`measure_normal_displacement` for the
+    suspect moved by the 4×4 *pose*: the points are taken back by its inverse, their closest
+    points found in the tree, and these moved forward. For a similarity this is exact; for the
+    near-identity affine corrections of :mod:`meshmark.plugins.watermark.hosts` the closest points
+    differ from the moved mesh's in the second order of the shear.
     """
-    n = V.shape[0]
-    i = np.concatenate([F[:, 0], F[:, 1], F[:, 2], F[:, 1], F[:, 2], F[:, 0]])
-    j = np.concatenate([F[:, 1], F[:, 2], F[:, 0], F[:, 0], F[:, 1], F[:, 2]])
-    A = sp.csr_matrix((np.ones(i.size), (i, j)), shape=(n, n))
-    A.data[:] = 1.0
-    deg = np.asarray(A.sum(axis=1)).ravel()
-    W = sp.diags(1.0 / np.maximum(deg, 1.0)) @ A
-    Vk = np.array(V, dtype=np.float64)
-    done = 0
-    for k in sorted(steps):
-        while done < k:
-            Vk = Vk + lambda_ * (W @ Vk - Vk)
-            done += 1
-        yield k, Vk
+
+    def __init__(self, V: np.ndarray, F: np.ndarray):
+        self.V = np.ascontiguousarray(V, dtype=np.float64)
+        self.F = np.ascontiguousarray(F, dtype=np.int64)
+        self.tree = igl.AABB()
+        self.tree.init(self.V, self.F)
+
+    def read(self, points: np.ndarray, normals: np.ndarray, max_distance: float,
+             pose: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(m, valid, C)`` as :func:`measure_normal_displacement` returns them."""
+        points = np.asarray(points, dtype=np.float64)
+        if pose is None:
+            q = points
+        else:
+            inverse = np.linalg.inv(pose)
+            q = points @ inverse[:3, :3].T + inverse[:3, 3]
+        _, _, C = self.tree.squared_distance(self.V, self.F, np.ascontiguousarray(q))
+        C = np.asarray(C, dtype=np.float64)
+        if pose is not None:
+            C = C @ pose[:3, :3].T + pose[:3, 3]
+        d = C - points
+        valid = np.einsum("ij,ij->i", d, d) <= max_distance**2
+        m = np.einsum("ij,ij->i", d, normals)
+        m[~valid] = 0.0
+        return m, valid, C

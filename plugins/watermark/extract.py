@@ -12,14 +12,18 @@ import math
 import time
 
 import numpy as np
-from meshmark.plugins.watermark import ecc, keys, spread
-from meshmark.plugins.watermark.channel import measure_normal_displacement, smoothed_hosts
+from meshmark.plugins.watermark import ecc, hosts, keys, spread
+from meshmark.plugins.watermark.channel import SuspectSurface, measure_normal_displacement
 from meshmark.plugins.watermark.detect import DEFAULT_THRESHOLD, correlation_statistic
 from meshmark.plugins.watermark.embed import WatermarkRecord, transform_for_record
 from meshmark.plugins.watermark.payload import Payload
 from meshmark.plugins.watermark.record import WrongKeyError
 
 __all__ = ["Extraction", "Reading", "extract_marks", "read_suspect", "decode_reading", "null_trial_key", "check_key", "RegistrationRefused"]
+
+
+#: samples the pose is refitted on when a smoothed host is matched (all of them on smaller meshes)
+HOST_FIT_SAMPLES = 12000
 
 
 class RegistrationRefused(ValueError):
@@ -156,7 +160,9 @@ class Reading:
     """What a suspect shows at the reference samples, before any key is used.
 
     ``field`` is the normal displacement per sample against the best-matching host (0 at
-    erasures); ``points`` the closest suspect points (for the ``paper`` embedder).
+    erasures); ``points`` the closest suspect points (for the ``paper`` embedder); ``host_steps``
+    the smoothing steps of that host (:mod:`meshmark.plugins.watermark.hosts`); ``predictors``
+    ``(N, q)`` the fields regressed out of each band before correlating (None: nothing to remove).
     """
 
     field: np.ndarray
@@ -165,33 +171,76 @@ class Reading:
     host_steps: int
     erased_fraction: float
     cache: dict = dataclasses.field(default_factory=dict, repr=False)  # key-independent measurements
+    predictors: np.ndarray | None = None
+    host_family: str = "laplacian"
 
 
 def read_suspect(V: np.ndarray, F: np.ndarray, record: WatermarkRecord, *, erasure_rel: float = 5e-3,
-                 clip_rel: float = 5e-3, host_search: bool = True) -> Reading:
-    """Closest-point reading of a registered suspect at the record's samples (key-independent)."""
+                 clip_rel: float = 5e-3, host_search: bool = True, pose_model: str = "similarity") -> Reading:
+    """Closest-point reading of a registered suspect at the record's samples (key-independent).
+
+    With *host_search*, a suspect a smoothed copy of the reference explains better than the
+    reference itself is read again against that copy, after re-fitting its pose (*pose_model*, the
+    registration's kind) to it, with the smoothing and pose fields as predictors to regress out
+    (:mod:`meshmark.plugins.watermark.hosts`; spread records only: the ``paper`` embedder compares
+    the suspect's points with the reference's).
+    """
     h, a = record.header, record.arrays
     diag = float(h["bbox_diagonal"])
+    clip = clip_rel * diag
     P = record.sample_points()
     normals = np.asarray(a["normals"])
+    contained = record.sample_contained()
     m, valid, C = measure_normal_displacement(P, normals, V, F, max_distance=erasure_rel * diag)
-    valid &= record.sample_contained()
+    valid &= contained
     m[~valid] = 0.0
-    host_steps = 0
+    host, predictors = ("laplacian", 0), None
     if host_search and valid.any():
         Vr, Fr = np.asarray(a["V"]), np.asarray(a["F"])
         corners, bary = Fr[np.asarray(a["sample_face"])], np.asarray(a["sample_bary"])
-        best = None
-        for k, Vk in smoothed_hosts(Vr, Fr):
-            Pk = P if k == 0 else np.einsum("ij,ijk->ik", bary, Vk[corners])
-            mk = np.einsum("ij,ij->i", C - Pk, normals)
-            energy = float(np.mean(np.clip(mk[valid], -clip_rel * diag, clip_rel * diag) ** 2))
-            if best is None or energy < best[0]:
-                best = (energy, k, mk)
-        _, host_steps, m = best
-        m = np.where(valid, m, 0.0)
-    np.clip(m, -clip_rel * diag, clip_rel * diag, out=m)
-    return Reading(m, valid, C, int(host_steps), float(1.0 - valid.mean()))
+        if h.get("embedder") == "spread":
+            m, valid, C, host, predictors = _read_against_host(V, F, record, m, valid, C, erasure_rel * diag, clip,
+                                                               pose_model)
+        else:  # the paper embedder compares points: the best host's residual, no refit
+            tried = hosts.search_host(P, normals, C, valid, Vr, Fr, corners, bary, clip, model=pose_model,
+                                      families=("laplacian",))
+            host = min(tried)[1:]
+            if host[1]:
+                Vk = hosts.SmoothingSeries(Vr, Fr).at(host[1])
+                m = np.where(valid, np.einsum("ij,ij->i", C - hosts.on_host(Vk, corners, bary), normals), 0.0)
+    np.clip(m, -clip, clip, out=m)
+    return Reading(m, valid, C, int(host[1]), float(1.0 - valid.mean()), predictors=predictors, host_family=host[0])
+
+
+def _read_against_host(V, F, record: WatermarkRecord, m, valid, C, max_distance: float, clip: float, pose_model: str):
+    """Read a suspect against the (smoothed) reference it matches (:mod:`~meshmark.plugins.watermark.hosts`).
+
+    *m*, *valid*, *C*: the plain reading. A coarse search ranks the smoothed hosts on a subset of
+    the samples; when one beats the reference, :func:`hosts.match_host` finds the copy that reads
+    best in its own refitted pose, and the suspect is read at all that copy's samples in that
+    pose. Returns ``(m, valid, C, (family, k), predictors)`` (``predictors`` None: the reference).
+    """
+    a = record.arrays
+    P, normals, contained = record.sample_points(), np.asarray(a["normals"]), record.sample_contained()
+    Vr, Fr = np.asarray(a["V"]), np.asarray(a["F"])
+    corners, bary = Fr[np.asarray(a["sample_face"])], np.asarray(a["sample_bary"])
+    read = np.flatnonzero(valid)
+    sub = read[np.linspace(0, read.size - 1, min(read.size, HOST_FIT_SAMPLES)).astype(np.int64)]
+    tried = hosts.search_host(P[sub], normals[sub], C[sub], valid[sub], Vr, Fr, corners[sub], bary[sub], clip,
+                              model=pose_model)
+    if min(tried)[2] == 0:
+        return m, valid, C, ("laplacian", 0), None
+    surface = SuspectSurface(V, F)
+
+    def measure(pose, points, idx=sub):
+        mk, ok, Ck = surface.read(points, normals[idx], max_distance, pose)
+        return mk, ok & contained[idx], Ck
+
+    series = {family: hosts.SmoothingSeries(Vr, Fr, family) for family in hosts.HOST_FAMILIES}
+    host, pose, _ = hosts.match_host(tried, series, corners[sub], bary[sub], normals[sub], measure, clip,
+                                     model=pose_model)
+    m, valid, C = measure(pose, hosts.on_host(series[host[0]].at(host[1]), corners, bary), slice(None))
+    return m, valid, C, host, hosts.host_predictors(P, normals, series[host[0]], corners, bary, valid)
 
 
 def decode_reading(reading: Reading, record: WatermarkRecord, key, *, bits_in=None, transform=None):
@@ -215,7 +264,11 @@ def decode_reading(reading: Reading, record: WatermarkRecord, key, *, bits_in=No
         cache_key = ("spread", h["salt"], plan.size)
         if cache_key not in reading.cache:  # key-independent: computed once per reading and record
             values = spread.chip_values(transform, plan, reading.field)
-            reading.cache[cache_key] = values, spread.combining_weights(values, plan, spread.band_index(plan))
+            band = spread.band_index(plan)
+            if reading.predictors is not None:
+                fit = transform.analyze(reading.predictors)[plan.index]
+                values = hosts.regress_bands(values, fit, band)
+            reading.cache[cache_key] = values, spread.combining_weights(values, plan, band)
         values, weights = reading.cache[cache_key]
         pilot = layout.pilot
         det = correlation_statistic(layout.signs[pilot], values[pilot], weights[pilot])
@@ -364,9 +417,11 @@ def extract_marks(
         The embedded payload, when known, for BER reporting.
     host_search : bool
         Also read the mark against smoothed copies of the reference and keep the one that
-        explains the suspect best (least residual energy): smoothing attacks move the surface
-        far more than the mark, and a matching host removes that interference. The choice looks
-        only at energies, never at the keyed signs, so the p-value stays calibrated.
+        explains the suspect best (least residual energy), re-fitting the pose to it and
+        regressing the smoothing and pose fields out (:func:`read_suspect`): smoothing attacks
+        move the surface far more than the mark, and a matching host removes that interference.
+        The choices look only at the reading, never at the keyed signs, so the p-value stays
+        calibrated.
 
     Raises
     ------
@@ -398,13 +453,15 @@ def extract_marks(
         best.registration["poses_tried"] = len(poses)
         best.seconds = time.perf_counter() - t0
         return best
-    reading = read_suspect(V, F, record, erasure_rel=erasure_rel, clip_rel=clip_rel, host_search=host_search)
+    reading = read_suspect(V, F, record, erasure_rel=erasure_rel, clip_rel=clip_rel, host_search=host_search,
+                           pose_model=str(registration.get("kind", "similarity")))
     det, bits, crc_ok, soft, code = decode_reading(reading, record, key, bits_in=bits_in)
     channel_ber = None
     if bits_in is not None:
         channel_ber = float(np.mean((soft[:code.n_coded] < 0).astype(np.uint8) != code.encode(bits_in)))
     payload = Payload.from_decoded(record.header["payload"], bits)
     registration["host_smoothing_steps"] = reading.host_steps
+    registration["host_smoothing"] = reading.host_family
     layers = decode_layers(soft, record, code, crc_ok)
     p_value, log10_p = combined_p_value(det, crc_ok, int(code.crc_width), layers)
     return Extraction(True, bool(p_value < threshold), p_value, log10_p, float(det.z),
