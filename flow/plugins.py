@@ -2,7 +2,10 @@
 
 * Built-in plugins are listed explicitly, as pytest lists its ``default_plugins``:
   :data:`meshmark.plugins.DEFAULT_PLUGINS` names each one (``meshmark.<family>``) and its module, and each
-  module implements the same ``meshmark_register_stages`` hook as a third-party plugin does.
+  module implements the same ``meshmark_register_stages`` hook as a third-party plugin does. A built-in
+  family named in :data:`meshmark.plugins.BUILTIN_STAGES` is declared by its stage names and imported the
+  first time one of its stages is needed (:class:`meshmark.flow.registry.LazyFamily`), so a command pays
+  only for the families it runs (``meshmark extract`` imports three of the thirteen stage families).
 * Third-party packages declare ``[project.entry-points."meshmark.plugins"] name = "module"``.
 * ``MESHMARK_DISABLE_PLUGINS=name,...`` blocks plugins (built-in or not) by name.
 * A broken entry point is reported by distribution, version and entry point with its traceback
@@ -21,7 +24,7 @@ import warnings
 import pluggy
 from meshmark.flow import hookspecs
 from meshmark.flow.errors import PluginError
-from meshmark.flow.registry import StageRegistry
+from meshmark.flow.registry import LazyFamily, StageRegistry
 
 ENTRY_POINT_GROUP = "meshmark.plugins"
 
@@ -86,6 +89,25 @@ def default_plugins() -> tuple[tuple[str, str], ...]:
     return DEFAULT_PLUGINS
 
 
+def builtin_stages() -> dict[str, tuple[str, ...]]:
+    """``{plugin name: ("stage:impl", ...)}`` of the built-in families declared by name (imported on first use)."""
+    from meshmark import plugins
+
+    return dict(getattr(plugins, "BUILTIN_STAGES", {}))
+
+
+class _DeclaredFamily:
+    """The pluggy plugin standing for a built-in family until one of its stages is needed."""
+
+    def __init__(self, family: LazyFamily):
+        self.family = family
+        self.__name__ = family.module
+
+    @hookspecs.hookimpl
+    def meshmark_register_stages(self, registry) -> None:
+        registry.add_lazy(self.family)
+
+
 def _meshmark_version() -> str:
     from meshmark import flow
     return flow.__version__
@@ -119,8 +141,13 @@ def load_plugins(*, entry_points: bool = True, builtins: bool = True, extra: dic
         errors.append(err)
 
     if builtins:
+        declared = builtin_stages()
         for name, modname in default_plugins():
             if name in blocked:
+                continue
+            if name in declared:
+                pm.register(_DeclaredFamily(LazyFamily(name, modname, declared[name])), name=name)
+                infos[name] = PluginInfo(name, "meshmark", version, True)
                 continue
             try:
                 module = importlib.import_module(modname)

@@ -7,6 +7,7 @@ import importlib.metadata as md
 import json
 import os
 import platform
+import re
 from pathlib import Path
 
 import yaml
@@ -27,11 +28,22 @@ def versions() -> dict[str, str]:
     return out
 
 
+_VERSION_FIELD = re.compile(r"^Version:[ \t]*(\S+)", re.MULTILINE)
+
+
 def _version(name: str) -> str | None:
+    """The installed version of distribution *name*, or None.
+
+    Read from the ``Version:`` field of its metadata file: ``importlib.metadata.version`` parses the whole
+    file as an e-mail message first (long descriptions included), 55 ms for these thirteen, a tenth of a
+    whole ``meshmark extract``. The header fields precede the description, so the first match is the field.
+    """
     try:
-        return md.version(name)
+        dist = md.distribution(name)
     except md.PackageNotFoundError:
         return None
+    found = _VERSION_FIELD.search(dist.read_text("METADATA") or dist.read_text("PKG-INFO") or "")
+    return found.group(1) if found else dist.version
 
 
 def default_run_dir(name: str, root: Path = Path("runs")) -> Path:

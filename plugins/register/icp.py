@@ -134,7 +134,10 @@ class RegistrationSettings:
         ... or when its relative residual is below ``identity_residual`` and its MSE within
         ``identity_mse_ratio`` of the best (a suspect that was not moved).
     exact_iterations : int
-        Polish steps with exact closest points on the triangles.
+        Polish steps with exact closest points on the triangles (at most).
+    exact_settle : float
+        They stop early once an update moves the points by less than this fraction of the RMS residual and
+        the MSE holds within 0.1 % (``settle`` of :func:`.trimmed.trimmed_icp`).
     exact_point_weight : float
         Point-to-point weight in those steps.
     settled_step, settled_fraction, settled_residual_fraction : float
@@ -193,6 +196,7 @@ class RegistrationSettings:
     identity_residual: float = IDENTITY_RESIDUAL
     identity_mse_ratio: float = IDENTITY_MSE_RATIO
     exact_iterations: int = 8
+    exact_settle: float = 0.05
     exact_point_weight: float = 0.005
     settled_step: float = 1e-6
     settled_fraction: float = 0.1
@@ -213,6 +217,9 @@ class RegistrationSettings:
         """Raise :class:`RegistrationError` naming the first setting out of range."""
         if not 0 <= self.trim < 0.5:
             raise RegistrationError(f"trim must be in [0, 0.5), got {self.trim!r}")
+        if not 0 <= self.exact_settle < 1:
+            raise RegistrationError(f"exact_settle must be in [0, 1) (0 runs every exact_iterations), "
+                                    f"got {self.exact_settle!r}")
         if not self.converged_residual > 0:
             raise RegistrationError(f"converged_residual must be > 0, got {self.converged_residual!r}")
         if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
@@ -461,7 +468,8 @@ def _polish(fine, target, L, t, model, g0, settings: RegistrationSettings):
                                        iterations=int(s.max_iterations), level="fine", scale_anchor=g0)
     L, t, mse, its, last_step = trimmed_icp(fine, target, L, t, model=model, trim=s.trim,
                                             iterations=s.exact_iterations, level="exact",
-                                            point_weight=s.exact_point_weight, scale_anchor=g0)
+                                            point_weight=s.exact_point_weight, scale_anchor=g0,
+                                            settle=s.exact_settle)
     return L, t, mse, its_fine + its, last_step
 
 

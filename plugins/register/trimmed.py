@@ -7,7 +7,7 @@ Plain functions on arrays; :func:`meshmark.plugins.register.icp.align` drives th
 from __future__ import annotations
 
 import numpy as np
-from meshmark.plugins.geometry import face_normals, vertex_normals
+from meshmark.plugins.geometry import face_area_vectors, face_normals, vertex_normals
 from scipy.spatial import cKDTree
 
 __all__ = [
@@ -58,11 +58,13 @@ class ReferenceSurface:
 
         self.X, self.F = X, F
         self.tree = cKDTree(X)
-        self.normals = vertex_normals(X, F)
+        cross = face_area_vectors(X, F)  # one cross product for both normals (bit-identical to separate calls)
+        self.normals = vertex_normals(X, F, cross)
         sub = np.random.default_rng(0).choice(len(X), min(n_coarse, len(X)), replace=False)
         self.coarse_points, self.coarse_normals = X[sub], self.normals[sub]
         self.coarse_tree = cKDTree(self.coarse_points)
-        self.face_normals = face_normals(X, F)
+        length = np.linalg.norm(cross, axis=1, keepdims=True)
+        self.face_normals = cross / np.where(length > 0, length, 1.0)
         self.aabb = igl.AABB()
         self.aabb.init(X, F)
 
@@ -92,30 +94,43 @@ def trimmed_mean(d2: np.ndarray, trim: float, axis=-1) -> np.ndarray:
     return np.take(part, np.arange(keep), axis=axis).mean(axis=axis)
 
 
+def _point_terms(model: str, P: np.ndarray, diff: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``J^T J`` and ``J^T diff`` of the point-to-point term in closed form (sums over the points, without
+    the ``(k, 3, n)`` Jacobian): for the similarity ``J(p) = [-[p]x | I | p]``, for the affine map
+    ``J(p) = [I (x) p^T | I]``."""
+    k = len(P)
+    S1, S2 = P.sum(axis=0), P.T @ P
+    if model == "similarity":
+        cross_sum = np.array([[0.0, -S1[2], S1[1]], [S1[2], 0.0, -S1[0]], [-S1[1], S1[0], 0.0]])
+        A = np.zeros((7, 7))
+        A[:3, :3] = np.trace(S2) * np.eye(3) - S2
+        A[:3, 3:6], A[3:6, :3] = cross_sum, cross_sum.T
+        A[3:6, 3:6] = k * np.eye(3)
+        A[3:6, 6] = A[6, 3:6] = S1
+        A[6, 6] = np.trace(S2)
+        b = np.concatenate([np.cross(P, diff).sum(axis=0), diff.sum(axis=0), [np.einsum("ij,ij->", P, diff)]])
+        return A, b
+    A = np.zeros((12, 12))
+    for a in range(3):
+        A[3 * a:3 * a + 3, 3 * a:3 * a + 3] = S2
+        A[3 * a:3 * a + 3, 9 + a] = A[9 + a, 3 * a:3 * a + 3] = S1
+    A[9:, 9:] = k * np.eye(3)
+    return A, np.concatenate([(diff.T @ P).reshape(-1), diff.sum(axis=0)])
+
+
 def _normal_equations(model: str, P: np.ndarray, N: np.ndarray, diff: np.ndarray, point_weight: float):
     """The damped Gauss-Newton system ``A x = b`` of one point-to-plane step (plus a small point term)."""
-    k = len(P)
     n_par = 7 if model == "similarity" else 12
     r_plane = np.einsum("ij,ij->i", N, diff)
     if model == "similarity":
         # delta(y) = w x p + tau + sigma p
         J_plane = np.hstack([np.cross(P, N), N, np.einsum("ij,ij->i", N, P)[:, None]])
-        J_point = np.zeros((k, 3, 7))
-        J_point[:, 0, 1], J_point[:, 0, 2] = P[:, 2], -P[:, 1]
-        J_point[:, 1, 0], J_point[:, 1, 2] = -P[:, 2], P[:, 0]
-        J_point[:, 2, 0], J_point[:, 2, 1] = P[:, 1], -P[:, 0]
-        J_point[:, :, 3:6] = np.eye(3)
-        J_point[:, :, 6] = P
     else:
         # delta(y) = D p + tau, D row-major
-        J_plane = np.hstack([(N[:, :, None] * P[:, None, :]).reshape(k, 9), N])
-        J_point = np.zeros((k, 3, 12))
-        for a in range(3):
-            J_point[:, a, 3 * a : 3 * a + 3] = P
-            J_point[:, a, 9 + a] = 1.0
-    J_point = J_point.reshape(3 * k, n_par)
-    A = J_plane.T @ J_plane + point_weight * (J_point.T @ J_point)
-    b = -(J_plane.T @ r_plane) - point_weight * (J_point.T @ diff.reshape(-1))
+        J_plane = np.hstack([(N[:, :, None] * P[:, None, :]).reshape(len(P), 9), N])
+    A_point, b_point = _point_terms(model, P, diff)
+    A = J_plane.T @ J_plane + point_weight * A_point
+    b = -(J_plane.T @ r_plane) - point_weight * b_point
     A += 1e-12 * np.trace(A) / n_par * np.eye(n_par)
     return A, b
 
@@ -143,6 +158,7 @@ def trimmed_icp(
     tol: float = 1e-10,
     scale_anchor: float | None = None,
     stall: float = 1e-6,
+    settle: float = 0.0,
 ):
     """Trimmed point-to-plane ICP from ``x -> L x + t``.
 
@@ -168,6 +184,11 @@ def trimmed_icp(
         Scale the band ``SCALE_BAND`` is centred on (default: the start's).
     stall : float
         Stop when the trimmed MSE changed by less than this (relative) and the update is below 1e-6.
+    settle : float
+        Also stop when the last update moved the points by less than this fraction of the RMS residual and
+        the trimmed MSE changed by less than 0.1 % (0: never): exact closest points settle the MSE in one
+        or two steps, after which updates wander by a few per cent of the residual as points enter and
+        leave the trimmed set.
 
     Returns
     -------
@@ -189,7 +210,10 @@ def trimmed_icp(
         idx = np.argpartition(d2, keep - 1)[:keep] if keep < len(Y) else np.arange(len(Y))
         Y, N, diff = Y[idx], N[idx], diff[idx]
         mse_now = float(d2[idx].mean())
-        if last_step < 1e-6 and abs(previous_mse - mse_now) <= stall * previous_mse:
+        change = abs(previous_mse - mse_now)
+        if last_step < 1e-6 and change <= stall * previous_mse:
+            break
+        if last_step < settle * np.sqrt(mse_now) and change <= 1e-3 * previous_mse:
             break
         previous_mse = mse_now
         c = Y.mean(axis=0)

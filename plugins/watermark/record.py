@@ -535,6 +535,31 @@ def open_record(path, *, max_bytes: int = DEFAULT_MAX_BYTES, max_decoded_bytes: 
     return meta["header"], _decode_arrays(buf, meta, name), PendingVerification(buf, meta, version, name)
 
 
+def prestretch_record_key(path, key) -> bool:
+    """Start the key stretch of the record at *path* in the background, from its header alone.
+
+    Reads only the first ``12 + H`` bytes (magic, version, header) and nothing is verified: the salt and
+    scrypt parameters merely choose what to compute early (``meshmark extract`` calls this before it imports
+    scipy, libigl and the stage families, so the stretch runs beside those imports and the registration).
+    :func:`open_record` and :meth:`PendingVerification.verify` later check everything and use the result
+    only when the verified header names the same salt and parameters. Returns whether a stretch was started; any problem
+    (missing file, version 1, damaged header) returns False and is reported by the full read.
+    """
+    if not key or isinstance(key, _keys.StretchedKey):
+        return False
+    try:
+        with open(path, "rb") as fh:
+            prefix = fh.read(_PREFIX)
+            hlen = int.from_bytes(prefix[8:12], "little")
+            if len(prefix) < _PREFIX or prefix[:6] != MAGIC or prefix[6:8] == b"\1\0" or hlen > _MAX_HEADER:
+                return False
+            meta = loads_bounded(fh.read(hlen), what="record header", max_bytes=_MAX_HEADER, max_depth=_MAX_DEPTH)
+        _keys.prestretch(key, bytes.fromhex(meta["key_salt"]), _keys.ScryptParams.from_description(meta["kdf"]))
+    except (OSError, ValueError, TypeError, KeyError, JsonLimitError):
+        return False
+    return True
+
+
 def inspect_record(path, *, max_bytes: int = DEFAULT_MAX_BYTES) -> dict:
     """The record's metadata without the key (checksum and structure verified, HMAC not).
 
