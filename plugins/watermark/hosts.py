@@ -53,10 +53,10 @@ class SmoothingSeries:
     (isolated vertices stay put); a new ``k`` continues from the nearest kept one below it.
     """
 
-    def __init__(self, V: np.ndarray, F: np.ndarray, family: str = "laplacian"):
+    def __init__(self, V: np.ndarray, F: np.ndarray, family: str = "laplacian", operator=None):
         self.family = family
         self.factors = HOST_FAMILIES[family]
-        self.W, self.has = umbrella_operator(F, V.shape[0])
+        self.W, self.has = umbrella_operator(F, V.shape[0]) if operator is None else operator
         self.kept = {0: np.array(V, dtype=np.float64)}
 
     def step(self, Vk: np.ndarray, count: int) -> np.ndarray:
@@ -74,9 +74,11 @@ class SmoothingSeries:
         return self.kept[k]
 
 
-def smoothed_hosts(V: np.ndarray, F: np.ndarray, steps=HOST_SMOOTHING_STEPS, family: str = "laplacian"):
-    """Yield ``(k, V_k)`` for each ``k`` of *steps* (ascending), keeping only the last copy."""
-    series = SmoothingSeries(V, F, family)
+def smoothed_hosts(V: np.ndarray, F: np.ndarray, steps=HOST_SMOOTHING_STEPS, family: str = "laplacian",
+                   operator=None):
+    """Yield ``(k, V_k)`` for each ``k`` of *steps* (ascending), keeping only the last copy
+    (*operator*: the mesh's :func:`~meshmark.plugins.geometry.umbrella_operator`, when the caller has it)."""
+    series = SmoothingSeries(V, F, family, operator)
     Vk, done = series.kept[0], 0
     for k in sorted(steps):
         Vk, done = series.step(Vk, k - done), k
@@ -150,10 +152,11 @@ def search_host(P: np.ndarray, normals: np.ndarray, C: np.ndarray, valid: np.nda
     """
     P, normals, C, corners, bary = P[valid], normals[valid], C[valid], corners[valid], bary[valid]
     J = _pose_jacobian(_model(model), C - C.mean(axis=0), normals)
+    operator = umbrella_operator(F, V.shape[0])
     tried = []
     for family in families:
         worse, best = 0, np.inf
-        for k, Vk in smoothed_hosts(V, F, steps if family == families[0] else [x for x in steps if x], family):
+        for k, Vk in smoothed_hosts(V, F, steps if family == families[0] else [x for x in steps if x], family, operator):
             r = np.einsum("ij,ij->i", C - (P if k == 0 else on_host(Vk, corners, bary)), normals)
             use = np.abs(r) < clip
             if use.sum() > 4 * J.shape[1]:
