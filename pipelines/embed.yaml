@@ -21,6 +21,7 @@ params:
   parameterizer: cmcf
   wavelet: butterfly-lifting
   levels: 3
+  layer_bits: 32  # the short layer: a keyed 32-bit ID decoded where the payload is not (0: none)
 nodes:
   source:
     stage: io.read
@@ -45,7 +46,7 @@ nodes:
     stage: watermark.embed
     impl: spread
     inputs: {coefficients: analyze, prepared: prepare, payload: payload, stretch: stretch}
-    params: {key: "${key}", target_rms: "${target_rms}", ecc: "${ecc}"}
+    params: {key: "${key}", target_rms: "${target_rms}", ecc: "${ecc}", layer_bits: "${layer_bits}"}
   record:  # the marked mesh and its record, written as a pair: both files or neither
     stage: watermark.write-record
     inputs: {marked: embed}

@@ -76,6 +76,8 @@ def cmd_embed(args, plugins) -> int:
     params = parse_overrides(args.set)
     if getattr(args, "recompute_normals", False):
         params["recompute_normals"] = True
+    if getattr(args, "layer_bits", None) is not None:
+        params["layer_bits"] = args.layer_bits
     marked = api.embed(inp, key=_key(args), message=args.message, image=args.image, bits=args.bits, output=out,
                        record=record, target_rms=args.target_rms, ecc=args.ecc, force=args.force, params=params)
     r = marked.report
@@ -84,26 +86,35 @@ def cmd_embed(args, plugins) -> int:
         "payload_bits": r["payload_bits"], "capacity_bits": r["capacity_bits"], "code": r.get("code"),
         "domain": r.get("domain"),
         "vertices": r["vertices"], "faces": r["faces"], "rms_rel": r["rms_rel"], "hausdorff_rel": r["hausdorff_rel"],
-        "seconds": time.perf_counter() - t0,
+        "short_layer": r.get("short_layer"), "seconds": time.perf_counter() - t0,
     }
     if args.json:
         print(json.dumps(summary))
     else:
         print(f"marked {args.input} -> {out} ({r['payload_bits']} payload bits of {r['capacity_bits']}, "
               f"RMS {r['rms_rel']:.2e} of the diagonal); record: {record}")
+        layer = r.get("short_layer") or {}
+        if layer.get("bits"):
+            print(f"short layer: {layer['bits']}-bit ID {layer['id']} (still read where the payload is too damaged)")
+        elif layer.get("reason"):
+            print(f"no short layer: {layer['reason']}")
     return ExitCode.OK
 
 
 def cmd_extract(args, plugins) -> int:
-    from meshmark.plugins import api
-    from meshmark.plugins.watermark.payload import write_png
+    from meshmark.plugins.watermark.record import prestretch_record_key
 
     t0 = time.perf_counter()
     if not Path(args.suspect).exists():
         raise FileNotFoundError(f"suspect mesh {args.suspect!r} not found")
     if not Path(args.record).exists():
         raise FileNotFoundError(f"record {args.record!r} not found")
-    found = api.extract(args.suspect, args.record, key=_key(args), threshold=args.threshold)
+    key = _key(args)
+    prestretch_record_key(args.record, key)  # scrypt on the other core while the stages are imported and run
+    from meshmark.plugins import api
+    from meshmark.plugins.watermark.payload import write_png
+
+    found = api.extract(args.suspect, args.record, key=key, threshold=args.threshold)
     s = found.summary()
     s["seconds"] = time.perf_counter() - t0
     if args.image_out and found.payload is not None and found.payload.kind == "image":
@@ -256,6 +267,10 @@ def meshmark_cli_commands(subparsers):
     p.add_argument("--recompute-normals", action="store_true",
                    help="recompute the file's stored normals from the marked positions (default: keep them)")
     p.add_argument("--ecc", default="auto", choices=["auto", "none", "conv", "conv+rep"])
+    p.add_argument("--layer-bits", type=int, default=None, metavar="N",
+                   help="bits of the short layer, a keyed ID of the payload that still decodes where the payload "
+                        "does not (8 to 64; 0: none; default 32, left out, with the reason in the report, where the mesh "
+                        "cannot hold it or it would not help)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="an embed.yaml param")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs (never the input)")
     p.add_argument("--json", action="store_true")

@@ -30,17 +30,20 @@ BITS = "".join(map(str, np.random.default_rng(256).integers(0, 2, 256)))
 
 
 def embed_layered(V, F, bits: str, layer_bits: int):
+    """256 bits on 10,242 carriers with the layer on a quarter of them, required (by default a layer this
+    close to the payload's capacity is left out: ``embed.resolve_layer``)."""
     from meshmark.plugins.parameterize.stages import sphere_cmcf
     from meshmark.plugins.prepare.stages import prepare
     from meshmark.plugins.sample.stages import sample
-    from meshmark.plugins.watermark.stages import PayloadSpec, embed_spread
+    from meshmark.plugins.watermark import embed as E
+    from meshmark.plugins.watermark.stages import PayloadSpec, _embed
     from meshmark.plugins.wavelet.stages import analyze_butterfly_lifting
 
     ctx = StageContext(node="t")
     prepared = prepare(Mesh(V, F), context=ctx)
     coefficients = analyze_butterfly_lifting(sample(sphere_cmcf(prepared.mesh, context=ctx)))
-    return embed_spread(coefficients, prepared, PayloadSpec("bits", bits=bits), key=KEY, layer_bits=layer_bits,
-                        context=ctx)
+    settings = E.EmbedSettings(min_chips=0, layer_bits=layer_bits, layer_fraction=0.25, layer_required=True)
+    return _embed(E.embed_spread, coefficients, prepared, PayloadSpec("bits", bits=bits), KEY, settings)
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +75,7 @@ def test_short_id_is_keyed_and_follows_the_payload():
     assert ida.shape == (32,) and set(np.unique(ida)) <= {0, 1}
     assert np.array_equal(ida, short_id_bits("k", a, 32))
     assert not np.array_equal(ida, short_id_bits("k", b, 32)) and not np.array_equal(ida, short_id_bits("j", a, 32))
-    assert short_layer(EmbedSettings(), "k", a, 5000) is None
+    assert short_layer(EmbedSettings(layer_bits=0), "k", a, 5000) is None
     with pytest.raises(ValueError, match="layer_bits must be 0"):
         short_layer(EmbedSettings(layer_bits=100), "k", a, 5000)
 

@@ -32,9 +32,16 @@ from meshmark.plugins.watermark.payload import Payload
 from meshmark import flow
 
 __all__ = ["WatermarkRecord", "Marked", "EmbedSettings", "embed_spread", "embed_paper", "capacity", "payload_code", "short_layer", "short_id_bits",
-           "transform_description", "transform_from_description", "transform_for_record", "RECORD_KIND"]
+           "layer_code", "layer_shortfall", "resolve_layer", "transform_description", "transform_from_description", "transform_for_record", "RECORD_KIND"]
 
 RECORD_KIND = "meshmark-watermark"
+#: unless required, the short layer is added only where the payload keeps at least this many times
+#: ``min_chips`` chips per coded bit beside it (:func:`resolve_layer`): measured with
+#: ``benchmarks/bench_frontier.py`` (256 bits), bunny-libigl's payload (10,242 carriers, 16 chips per coded
+#: bit alone) lost its 0 errors after cropping 70 % to a layer on 1/8 or 1/4 of the carriers (35 and 36
+#: errors), while the Stanford bunny's and the horse's (40,962 carriers, 51 beside a 3/16 layer) kept
+#: 32 of their 33 zero-error rows over two keys
+LAYER_PAYLOAD_CHIPS = 3
 
 
 @dataclasses.dataclass(eq=False)
@@ -103,8 +110,18 @@ class EmbedSettings:
     min_chips: int = 8
     refine: int = 6
     force: bool = False
-    layer_bits: int = 0
-    layer_fraction: float = 0.25
+    #: the short layer (:func:`short_layer`): a keyed ``layer_bits``-bit ID of the payload on its own keyed
+    #: ``layer_fraction`` of the carriers, decoded where the full payload is not; 0: none
+    layer_bits: int = 32
+    #: 3/16 (``benchmarks/bench_frontier.py``, 256 bits, the Stanford bunny and the horse, two keys): the layer
+    #: decoded in 9 rows where the payload did not (noise 1 %, 50 Laplacian or Taubin steps, remeshing 2x,
+    #: marching cubes 128³, the scan, simplification to 10 %) and the payload kept 32 of its 33 zero-error
+    #: rows; with 1/4 the horse's payload lost its 0 after noise 1 % and quantization to 7 bits, with 1/8 the
+    #: layer decoded in 1 row only
+    layer_fraction: float = 0.1875
+    #: False: a mesh that cannot hold the short layer beside the payload is marked without it (the report's
+    #: ``short_layer`` says why, :func:`resolve_layer`); True: such a mesh is refused (:class:`CapacityExceeded`)
+    layer_required: bool = False
     #: "matched" (the sphere's default: :func:`spread.matched_displacement`, no refinement) or
     #: "synthesis" (the chips synthesized and interpolated onto the vertices, then refined)
     embedding: str = "matched"
@@ -158,7 +175,9 @@ def plan_for_payload(transform, channel: Channel, settings: EmbedSettings, n_bit
     Chips on weak bands return little of their energy and dilute what the strong ones get: on the
     horse (48k vertices, 164k samples) the finest band's gain is 0.08, and leaving it out of a
     256-bit mark raised the unattacked detection from log10 p = -62 to -376 and after 30
-    smoothing steps from -10 to -42. They are used only when the payload needs the capacity.
+    smoothing steps from -10 to -42. They are used only when the payload needs the capacity. The plan is
+    the payload's alone: a short layer never brings weak bands in (:func:`resolve_layer` leaves it out
+    where the payload needs its carriers).
     """
     gains = spread.band_gains(transform, channel)
     floor = min(settings.min_gain_floor, settings.min_gain)
@@ -175,11 +194,14 @@ def plan_for_payload(transform, channel: Channel, settings: EmbedSettings, n_bit
     return spread.plan_carriers(transform, channel, min_gain=floor, gains=gains)
 
 
-def capacity(plan: spread.CarrierPlan, settings: EmbedSettings) -> dict:
-    """Channel bits and payload bits this carrier plan holds at ``settings.min_chips`` chips per bit
-    (besides the pilot and, with ``settings.layer_bits``, the short layer's carriers)."""
+def capacity(plan: spread.CarrierPlan, settings: EmbedSettings, *, beside_layer: bool = False) -> dict:
+    """Channel bits and payload bits this carrier plan holds at ``settings.min_chips`` chips per bit,
+    besides the pilot and, with *beside_layer*, ``settings.layer_bits`` and a plan that holds the short
+    layer (:func:`layer_shortfall`), the short layer's carriers. Without *beside_layer*: the largest
+    payload the plan takes (the short layer gives way to a payload that needs its carriers,
+    :func:`resolve_layer`), what ``embed`` reports as ``capacity_bits`` and ``inspect`` predicts."""
     data_chips = plan.size - max(1, int(round(settings.pilot_fraction * plan.size)))
-    if settings.layer_bits:
+    if beside_layer and settings.layer_bits and not layer_shortfall(plan.size, settings):
         data_chips -= spread.layer_chips(plan.size, settings.layer_fraction)
     channel_bits = max(0, data_chips) // settings.min_chips
     coded = max(0, channel_bits // 2 - 16 - ecc.TAIL_BITS)
@@ -240,27 +262,106 @@ def short_id_bits(key, payload: Payload, n_bits: int) -> np.ndarray:
     return np.unpackbits(np.frombuffer(raw, dtype=np.uint8))[:n_bits]
 
 
+def layer_code(n_bits: int) -> ecc.Code | None:
+    """The short layer's code: its ``n_bits`` (0 for none, else 8 to 64) with a CRC-16 under the rate-1/2,
+    K = 7 convolutional code (``2 (n_bits + 22)`` channel bits), or None for ``n_bits`` 0."""
+    if isinstance(n_bits, bool) or not isinstance(n_bits, (int, np.integer)) or not (n_bits == 0 or 8 <= n_bits <= 64):
+        raise ValueError(f"layer_bits must be 0 (no short layer) or 8 to 64, got {n_bits!r} (meshmark embed --layer-bits N)")
+    return ecc.make_code("conv", int(n_bits), crc_width=16) if n_bits else None
+
+
+def layer_shortfall(n_carriers: int, settings: EmbedSettings) -> str:
+    """Why ``n_carriers`` cannot hold the short layer of *settings* ("" when they can, or without a layer).
+
+    The layer's share (``layer_fraction``, :func:`spread.layer_chips`) must give each of its channel
+    bits ``settings.min_chips`` chips, as the payload's get.
+    """
+    code = layer_code(settings.layer_bits)
+    if code is None:
+        return ""
+    per_bit = max(1, int(settings.min_chips))
+    available = spread.layer_chips(n_carriers, settings.layer_fraction)
+    if available >= per_bit * code.n_coded:
+        return ""
+    return (f"the short layer ({settings.layer_bits} bits, {code.n_coded} channel bits) needs {per_bit * code.n_coded} "
+            f"carriers at {per_bit} chips per bit, layer_fraction {settings.layer_fraction:g} of this mesh's "
+            f"{n_carriers} carriers gives {available}")
+
+
+def _payload_beside_layer(settings: EmbedSettings, plan: spread.CarrierPlan, n_bits: int, n_vertices: int) -> str:
+    """Why the payload cannot go beside the short layer on *plan* ("" when it can; :func:`resolve_layer`)."""
+    beside = capacity(plan, settings, beside_layer=True)
+    try:
+        code = payload_code(settings, n_bits, beside, n_vertices)
+    except CapacityExceeded:
+        return (f"the {n_bits}-bit payload needs the carriers of the short layer ({settings.layer_bits} bits on "
+                f"{settings.layer_fraction:g} of {plan.size} carriers; {beside['payload_bits_coded']} payload bits fit "
+                "beside it)")
+    least = LAYER_PAYLOAD_CHIPS * max(1, settings.min_chips)
+    data_chips = (plan.size - max(1, int(round(settings.pilot_fraction * plan.size)))
+                  - spread.layer_chips(plan.size, settings.layer_fraction))
+    per_bit = data_chips / max(1, code.n_base)
+    layer_per_bit = spread.layer_chips(plan.size, settings.layer_fraction) / layer_code(settings.layer_bits).n_coded
+    if settings.layer_required:
+        return ""
+    if per_bit < least:
+        return (f"beside the short layer the {n_bits}-bit payload would keep {per_bit:.1f} chips per coded bit of "
+                f"this mesh's {plan.size} carriers, under {least}: the layer would cost the payload its margin")
+    if layer_per_bit < per_bit:
+        return (f"the short layer would get {layer_per_bit:.1f} chips per coded bit, fewer than the {n_bits}-bit "
+                f"payload's {per_bit:.1f}: it would not decode where the payload does not")
+    return ""
+
+
+def resolve_layer(settings: EmbedSettings, plan: spread.CarrierPlan, n_bits: int,
+                  n_vertices: int) -> tuple[EmbedSettings, str]:
+    """The settings to embed an ``n_bits`` payload with on *plan*, and why the short layer was left out ("").
+
+    The short layer is kept when the plan holds it (:func:`layer_shortfall`), the payload's code still
+    fits beside it (:func:`payload_code`) and, unless ``settings.layer_required``, the payload keeps at
+    least ``LAYER_PAYLOAD_CHIPS × min_chips`` chips per coded bit there (a payload near its capacity
+    would lose more than the layer gives) while the layer gets at least as many as the payload (a
+    short payload, 80 bits on the horse or the Stanford bunny, decoded after every attack its layer
+    survived: such a layer only costs the payload); otherwise it is left out (``layer_bits`` 0, the
+    reason returned for the report), or, with ``settings.layer_required``, the mesh is refused.
+
+    Raises
+    ------
+    CapacityExceeded
+        With ``settings.layer_required``, when the short layer does not fit.
+    """
+    if layer_code(settings.layer_bits) is None:
+        return settings, ""
+    reason = layer_shortfall(plan.size, settings) or _payload_beside_layer(settings, plan, n_bits, n_vertices)
+    if not reason:
+        return settings, ""
+    if settings.layer_required:
+        raise CapacityExceeded(f"{reason} ({n_vertices} vertices); embed without the short layer (--layer-bits 0), "
+                               "with a shorter one (--layer-bits 8 to 64) or a shorter payload")
+    return dataclasses.replace(settings, layer_bits=0), reason
+
+
 def short_layer(settings: EmbedSettings, key, payload: Payload, n_carriers: int) -> dict | None:
     """The short layer of a layered payload (``settings.layer_bits`` > 0), else None.
 
     A ``layer_bits`` identifier (:func:`short_id_bits`) with its CRC-16 under the rate-1/2
-    convolutional code, on its own keyed ``settings.layer_fraction`` of the carriers: far fewer
-    bits than the payload over a good share of the chips, so it still decodes when the payload
-    does not. Returns ``{"bits", "id", "code"}``.
+    convolutional code (:func:`layer_code`), on its own keyed ``settings.layer_fraction`` of the
+    carriers: far fewer bits than the payload over a good share of the chips, so it still decodes
+    when the payload does not. Returns ``{"bits", "id", "code"}``.
+
+    Raises
+    ------
+    CapacityExceeded
+        When ``n_carriers`` cannot hold it (:func:`layer_shortfall`).
     """
-    n = settings.layer_bits
-    if not n:
+    code = layer_code(settings.layer_bits)
+    if code is None:
         return None
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 8 <= n <= 64:
-        raise ValueError(f"layer_bits must be 0 (no short layer) or 8 to 64, got {n!r}")
-    code = ecc.make_code("conv", int(n), crc_width=16)
-    available = spread.layer_chips(n_carriers, settings.layer_fraction)
-    if available < code.n_coded:
-        raise CapacityExceeded(
-            f"the short layer ({n} bits, {code.n_coded} channel bits) needs at least {code.n_coded} carriers, "
-            f"layer_fraction {settings.layer_fraction:g} of this mesh's {n_carriers} gives {available}; "
-            "embed without the short layer (layer_bits 0)")
-    bits = short_id_bits(key, payload, int(n))
+    n = int(settings.layer_bits)
+    shortfall = layer_shortfall(n_carriers, settings)
+    if shortfall:
+        raise CapacityExceeded(f"{shortfall}; embed without the short layer (--layer-bits 0)")
+    bits = short_id_bits(key, payload, n)
     return {"bits": bits, "id": np.packbits(bits).tobytes().hex(), "code": code}
 
 
@@ -339,7 +440,9 @@ def embed_spread(sampling: SphericalSampling, transform, payload: Payload, key, 
     record : WatermarkRecord
     report : dict
         ``payload_bits``, ``capacity_bits``, ``channel_bits``, ``carriers``, ``code``, ``rms_rel``,
-        ``bands`` (gain per band), ``seconds``.
+        ``bands`` (gain per band), ``seconds``; ``short_layer``: ``{bits, fraction, id}`` (``id`` hex, also
+        as ``short_id``), or ``{bits: 0, reason}`` when the mesh was marked without one
+        (:func:`resolve_layer`).
     """
     t0 = time.perf_counter()
     if not settings.target_rms > 0:
@@ -349,8 +452,9 @@ def embed_spread(sampling: SphericalSampling, transform, payload: Payload, key, 
         plan = plan_for_payload(transform, channel, settings, payload.n_bits)
     else:
         channel, plan = planned
-    cap = capacity(plan, settings)
-    code = payload_code(settings, payload.n_bits, cap, sampling.V.shape[0])
+    settings, layer_reason = resolve_layer(settings, plan, payload.n_bits, sampling.V.shape[0])
+    code = payload_code(settings, payload.n_bits, capacity(plan, settings, beside_layer=True), sampling.V.shape[0])
+    cap = capacity(plan, settings)  # the largest payload: the short layer gives way to one that needs its carriers
     salt = mesh_salt(sampling.V, sampling.F)
     key = keys.stretch_key(key, salt)  # scrypt once per (key, salt); every keyed value derives from it
     n_channel = code.n_coded
@@ -391,6 +495,10 @@ def embed_spread(sampling: SphericalSampling, transform, payload: Payload, key, 
     }
     if layer:
         report["short_id"] = layer["id"]
+        report["short_layer"] = {"bits": int(settings.layer_bits), "fraction": float(settings.layer_fraction),
+                                 "id": layer["id"]}
+    else:
+        report["short_layer"] = {"bits": 0, "reason": layer_reason or "not asked for (layer_bits 0)"}
     return disp, WatermarkRecord(header, arrays), report
 
 

@@ -270,8 +270,8 @@ def decode_reading(reading: Reading, record: WatermarkRecord, key, *, bits_in=No
                 values = hosts.regress_bands(values, fit, band)
             reading.cache[cache_key] = values, spread.combining_weights(values, plan, band)
         values, weights = reading.cache[cache_key]
-        pilot = layout.pilot
-        det = correlation_statistic(layout.signs[pilot], values[pilot], weights[pilot])
+        known, expected = _known_chips(layout, h, int(h["n_channel"]))
+        det = correlation_statistic(expected[known], values[known], weights[known])
         soft = spread.soft_bits(values, plan, layout, weights)
     elif h["embedder"] == "paper":
         det, soft = _paper_statistics(reading, record, key, transform, code)
@@ -279,6 +279,20 @@ def decode_reading(reading: Reading, record: WatermarkRecord, key, *, bits_in=No
         raise ValueError(f"record names an unknown embedder {h['embedder']!r}")
     bits, crc_ok = code.decode(soft[:code.n_coded])  # the short layer's soft values follow the payload's
     return det, bits, crc_ok, soft, code
+
+
+def _known_chips(layout, header: dict, n_channel: int):
+    """The chips whose values extraction knows, and their expected signs: the pilot (+1) and, in a layered
+    record, the short layer's (its codeword is that of the ID the record names). Under the null hypothesis
+    the keyed signs are independent of the suspect, so the statistic over both keeps its N(0, 1) law."""
+    known, expected = layout.pilot.copy(), layout.signs.copy()
+    for layer in header.get("layers") or []:
+        layer_code = ecc.code_from_description(layer["code"])
+        word = layer_code.encode(np.unpackbits(np.frombuffer(bytes.fromhex(layer["id"]), np.uint8))[:layer_code.n_payload])
+        chips = layout.slot >= n_channel
+        expected[chips] *= 1.0 - 2.0 * word[layout.slot[chips] - n_channel]
+        known |= chips
+    return known, expected
 
 
 def _layer_layout(header: dict) -> dict:
@@ -359,22 +373,21 @@ def null_trial_key(record: WatermarkRecord, label: str):
 
 
 def combined_p_value(det, crc_ok: bool | None, crc_width: int, layers: list | None = None) -> tuple[float, float]:
-    """The detection p-value: the pilot correlation's, times ``2**-crc_width`` when the CRC holds.
+    """The detection p-value: the known chips' correlation's, times ``2**-crc_width`` when the payload's CRC holds.
 
-    The pilot chips and the payload chips (and a short layer's: *layers*, from :func:`decode_layers`,
-    each decoded one counting its CRC too) are disjoint with independent keyed signs, so under the
-    null hypothesis (no mark of this key) the pilot statistic and the event "the decoded payload
-    passes its CRC" (chance ``2**-crc_width`` for an unmarked reading) are independent; their joint
-    probability is the product. (For products below ``2**-crc_width`` the reported value may be
-    up to twice optimistic; the default threshold 1e-6 sits there, so its false-alarm rate is
-    at most 2e-6.)
+    The known chips (the pilot and, in a layered record, the short layer's, whose codeword the
+    record's ID gives: :func:`_known_chips`) and the payload chips are disjoint with independent
+    keyed signs, so under the null hypothesis (no mark of this key) the statistic and the event
+    "the decoded payload passes its CRC" (chance ``2**-crc_width`` for an unmarked reading) are
+    independent; their joint probability is the product. A short layer's own CRC is not counted
+    again: its chips are already in the statistic (*layers* is accepted for callers that pass
+    :func:`decode_layers`' list). (For products below ``2**-crc_width`` the reported value may be
+    up to twice optimistic; the default threshold 1e-6 sits there, so its false-alarm rate is at
+    most 2e-6.)
     """
     log10_p = float(det.log10_p)
     if crc_ok and crc_width:
         log10_p -= crc_width * math.log10(2.0)
-    for layer in (layers or [])[1:]:  # short layers: disjoint chips, their own CRC (chance 2**-width too)
-        if layer["decoded"]:
-            log10_p -= layer["crc_width"] * math.log10(2.0)
     return float(10.0 ** log10_p) if log10_p > -300 else 0.0, log10_p
 
 

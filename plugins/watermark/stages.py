@@ -258,7 +258,9 @@ def embed_spread(
     min_chips: int = 0,
     force: bool = False,
     verify: bool = True,
-    layer_bits: int = 0,
+    layer_bits: int = 32,
+    layer_fraction: float = 0.1875,
+    layer_required: bool = False,
     embedding: Literal["matched", "synthesis"] = "matched",
     context: StageContext,
 ) -> E.Marked:
@@ -273,14 +275,17 @@ def embed_spread(
     mark is read back from the marked mesh before anything is written, and a mesh that cannot
     carry it is refused. ``min_chips`` 0: the carrier domain's own minimum (8 on the sphere, 2 on
     the spectral domain). ``layer_bits`` > 0 adds a short layer: a keyed ``layer_bits``-bit ID
-    of the payload with its own CRC on its own quarter of the carriers, which extraction still
-    decodes when the payload cannot be (0: no layer). ``stretch`` (optional, from
+    of the payload with its own CRC on its own keyed ``layer_fraction`` of the carriers, which
+    extraction still decodes when the payload cannot be (0: no layer); a mesh that cannot hold it
+    beside the payload is marked without it (the report's ``short_layer`` says why), or refused
+    with ``layer_required``. ``stretch`` (optional, from
     ``watermark.stretch-key``) only orders the background key stretch before this stage.
     ``embedding`` (sphere only): ``matched`` moves the vertices along the adjoint of the extractor's own
     read-out; ``synthesis`` interpolates the synthesized sample field onto them (the earlier way).
     """
     settings = dataclasses.replace(_settings(target_rms, ecc, pilot_fraction, min_gain, min_chips, force),
-                                   layer_bits=layer_bits, embedding=embedding)
+                                   layer_bits=layer_bits, layer_fraction=layer_fraction,
+                                   layer_required=layer_required, embedding=embedding)
     return _warn_weak(_embed(E.embed_spread, coefficients, prepared, payload, key, settings, verify), context)
 
 

@@ -1,13 +1,14 @@
 pipeline: layers
 description: >
-  A layered payload: 256 bits plus a short 32-bit keyed ID on its own quarter of the carriers
-  (watermark.embed spread, layer_bits 32); noisy copies where the full payload fails and the
-  short layer still decodes.
+  A layered payload: 256 bits plus a short 32-bit keyed ID on its own 3/16 of the carriers
+  (watermark.embed spread, layer_bits 32) on the synthetic shape's 40,962 carriers (on level 5's
+  10,242 the layer would be left out: the payload keeps too few chips beside it); noisy copies,
+  both layers read.
 secrets: [key]
 params:
   key: test-key-for-layers
 nodes:
-  source: {stage: io.synthetic, params: {level: 5}}
+  source: {stage: io.synthetic, params: {level: 6}}
   prepare: {stage: mesh.prepare, inputs: {mesh: source}}
   sphere: {stage: parameterize.sphere, impl: cmcf, inputs: {mesh: prepare.mesh}}
   sample: {stage: sample.sphere, inputs: {sphere: sphere}}
