@@ -51,7 +51,8 @@ class WatermarkRecord:
     Arrays: ``V``, ``F`` (the prepared reference mesh), ``sample_face``, ``sample_bary`` (where
     each sphere sample sits on the reference surface), ``normals`` (unit normals there),
     ``carriers`` / ``amplitude`` / ``weight`` (the carrier plan), ``sample_contained`` (0 for
-    samples of a folded map that no triangle contains: erasures; absent in older records).
+    samples of a folded map that no triangle contains: erasures; absent in older records), ``filled``
+    (1 for the faces preparation added to fill holes; absent when none were).
     """
 
     header: dict
@@ -83,6 +84,15 @@ class WatermarkRecord:
         if "sample_contained" in self.arrays:
             return np.asarray(self.arrays["sample_contained"]).astype(bool)
         return np.ones(np.asarray(self.arrays["sample_face"]).shape[0], dtype=bool)
+
+    def input_faces(self) -> np.ndarray:
+        """The reference's faces without those preparation added to fill holes (``filled``, absent in
+        older records and in records of meshes without filled holes): the connectivity the marked
+        file itself has, which is what an attacker smooths."""
+        F = np.asarray(self.arrays["F"], dtype=np.int64)
+        if "filled" not in self.arrays:
+            return F
+        return F[~np.asarray(self.arrays["filled"]).astype(bool)]
 
     def sample_points(self) -> np.ndarray:
         V, F = self.arrays["V"], self.arrays["F"]

@@ -202,11 +202,11 @@ def read_suspect(V: np.ndarray, F: np.ndarray, record: WatermarkRecord, *, erasu
             m, valid, C, host, predictors = _read_against_host(V, F, record, m, valid, C, erasure_rel * diag, clip,
                                                                pose_model)
         else:  # the paper embedder compares points: the best host's residual, no refit
-            tried = hosts.search_host(P, normals, C, valid, Vr, Fr, corners, bary, clip, model=pose_model,
+            tried = hosts.search_host(P, normals, C, valid, Vr, record.input_faces(), corners, bary, clip, model=pose_model,
                                       families=("laplacian",))
             host = min(tried)[1:]
             if host[1]:
-                Vk = hosts.SmoothingSeries(Vr, Fr).at(host[1])
+                Vk = hosts.SmoothingSeries(Vr, record.input_faces()).at(host[1])
                 m = np.where(valid, np.einsum("ij,ij->i", C - hosts.on_host(Vk, corners, bary), normals), 0.0)
     np.clip(m, -clip, clip, out=m)
     return Reading(m, valid, C, int(host[1]), float(1.0 - valid.mean()), predictors=predictors, host_family=host[0])
@@ -226,7 +226,8 @@ def _read_against_host(V, F, record: WatermarkRecord, m, valid, C, max_distance:
     corners, bary = Fr[np.asarray(a["sample_face"])], np.asarray(a["sample_bary"])
     read = np.flatnonzero(valid)
     sub = read[np.linspace(0, read.size - 1, min(read.size, HOST_FIT_SAMPLES)).astype(np.int64)]
-    tried = hosts.search_host(P[sub], normals[sub], C[sub], valid[sub], Vr, Fr, corners[sub], bary[sub], clip,
+    Fs = record.input_faces()  # smoothed as the attacker smooths the marked file: without the hole patches
+    tried = hosts.search_host(P[sub], normals[sub], C[sub], valid[sub], Vr, Fs, corners[sub], bary[sub], clip,
                               model=pose_model)
     if min(tried)[2] == 0:
         return m, valid, C, ("laplacian", 0), None
@@ -236,7 +237,7 @@ def _read_against_host(V, F, record: WatermarkRecord, m, valid, C, max_distance:
         mk, ok, Ck = surface.read(points, normals[idx], max_distance, pose)
         return mk, ok & contained[idx], Ck
 
-    series = {family: hosts.SmoothingSeries(Vr, Fr, family) for family in hosts.HOST_FAMILIES}
+    series = {family: hosts.SmoothingSeries(Vr, Fs, family) for family in hosts.HOST_FAMILIES}
     host, pose, _ = hosts.match_host(tried, series, corners[sub], bary[sub], normals[sub], measure, clip,
                                      model=pose_model)
     m, valid, C = measure(pose, hosts.on_host(series[host[0]].at(host[1]), corners, bary), slice(None))

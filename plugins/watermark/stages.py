@@ -211,6 +211,9 @@ def _embed_on(embedder, coefficients, prepared, spec: PayloadSpec, key: str, set
     else:
         pl = spec.resolve(0)
     disp, record, report = embedder(sampling, transform, pl, key, settings, **extra)
+    filled = getattr(prepared, "filled", None)
+    if filled is not None and len(filled) == len(record.arrays["F"]) and np.any(filled):
+        record.arrays["filled"] = np.ascontiguousarray(filled, dtype="u1")  # hole patches: extraction smooths without them
     report = {**report, "domain": getattr(sampling, "domain", "sphere"), **_domain_report(sampling)}
     marked = _marked(prepared, disp, record, pl, report)
     if verify:
