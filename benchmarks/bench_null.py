@@ -8,6 +8,10 @@ mark of the key tried:
 * wrong keys on the marked mesh (registered as a suspect would be),
 * wrong keys on the unmarked mesh,
 * the right key on the unmarked mesh plus 0.05 % uniform noise (a fresh noise draw per trial),
+* the right key on the unmarked mesh smoothed 10 to 60 Laplacian or Taubin steps (a fresh count per
+  trial): the reading is then taken against the smoothed reference it matches, with the smoothing
+  and pose fields regressed out (``plugins/watermark/hosts.py``),
+* wrong keys on the marked mesh smoothed 50 Laplacian steps (the same host-matched reading),
 * the right key and wrong keys on another model registered to this model's record.
 
 The spread embedder carries the text "ACME-0001" (CRC-16 and convolutional code), the paper
@@ -36,7 +40,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from meshmark.flow import StageContext  # noqa: E402
-from meshmark.plugins.attack import noise  # noqa: E402
+from meshmark.plugins.attack import noise, resurface  # noqa: E402
 from meshmark.plugins.io import read_mesh  # noqa: E402
 from meshmark.plugins.mesh import Mesh  # noqa: E402
 from meshmark.plugins.register.icp import align, apply_transform  # noqa: E402
@@ -87,7 +91,8 @@ def null_trials(marked, V, F, other, n_trials: int, rng) -> dict:
     transform = transform_for_record(record)
     n_noise = max(10, n_trials // 50)
     n_other = max(10, n_trials // 10) if other is not None else 0
-    n_wrong = (n_trials - n_noise - n_other) // 2
+    n_smoothed = max(10, n_trials // 10)
+    n_wrong = (n_trials - 2 * n_noise - n_other - n_smoothed) // 2
     wrong = iter(range(10**9))
     cases = {}
     for name, (Vs, Fs) in (("wrong key, marked", (marked.mesh.V, marked.mesh.F)), ("wrong key, unmarked", (V, F))):
@@ -97,6 +102,13 @@ def null_trials(marked, V, F, other, n_trials: int, rng) -> dict:
     cases["right key, unmarked + 0.05 % noise"] = [
         p_value(registered_reading(*noise.uniform_noise(V, F, 5e-4, seed=int(rng.integers(1 << 31))), record),
                 record, KEY, transform) for _ in range(n_noise)]
+    smooth = (noise.laplacian_smooth, resurface.taubin_smooth)
+    cases["right key, unmarked smoothed 10-60 steps"] = [
+        p_value(registered_reading(*smooth[i % 2](V, F, int(rng.integers(10, 61))), record), record, KEY, transform)
+        for i in range(n_noise)]
+    reading = registered_reading(*noise.laplacian_smooth(marked.mesh.V, marked.mesh.F, 50), record)
+    cases["wrong key, marked smoothed 50 steps"] = [
+        p_value(reading, record, null_trial_key(record, str(next(wrong))), transform) for _ in range(n_smoothed)]
     if other is not None:
         reading = registered_reading(*other, record)
         cases["other model's mesh"] = [p_value(reading, record, KEY, transform)] + [
