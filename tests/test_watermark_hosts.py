@@ -140,3 +140,22 @@ def test_wrong_keys_on_a_host_matched_reading_stay_calibrated(spot_marked):
     p = [decode_reading(reading, m.record, null_trial_key(m.record, f"hosts-{i}"))[0].p_value for i in range(300)]
     assert min(p) > 1e-4
     assert kstest(p, "uniform").pvalue > 1e-3
+
+
+@pytest.mark.models
+@pytest.mark.slow
+def test_loop_subdivided_suspect_reads_against_the_subdivided_reference():
+    """At the SMI 2010 budget (MRMS about 1e-4), one Loop subdivision of spot read at log10 p -13 against the
+    best smoothed host (and lost 13 of 64 bits before host matching); against the subdivided reference -35."""
+    from meshmark.plugins.attack.connectivity import subdivide
+
+    V, F, _ = read_mesh(shared_model("spot.obj"))
+    bits = "".join(map(str, np.random.default_rng(64).integers(0, 2, 64)))
+    m = api.embed((V, F), key="hosts key", bits=bits, target_rms=1.35e-4)
+    Va, Fa = subdivide(m.mesh.V, m.mesh.F, "loop", 1)
+    aligned = align_stage(Mesh(Va, Fa, name="suspect"), m.record.reference)
+    found = extract_marks(aligned.V, aligned.F, m.record, "hosts key", registration=aligned.meta["registration"],
+                          bits_in=m.payload.bits)
+    assert found.registration["host_smoothing"] == "loop"
+    assert found.payload_readable and found.summary()["bit_errors"] == 0
+    assert found.log10_p < -25

@@ -213,11 +213,13 @@ def read_suspect(V: np.ndarray, F: np.ndarray, record: WatermarkRecord, *, erasu
 
 
 def _read_against_host(V, F, record: WatermarkRecord, m, valid, C, max_distance: float, clip: float, pose_model: str):
-    """Read a suspect against the (smoothed) reference it matches (:mod:`~meshmark.plugins.watermark.hosts`).
+    """Read a suspect against the degraded reference it matches (:mod:`~meshmark.plugins.watermark.hosts`).
 
     *m*, *valid*, *C*: the plain reading. A coarse search ranks the smoothed hosts on a subset of
     the samples; when one beats the reference, :func:`hosts.match_host` finds the copy that reads
-    best in its own refitted pose, and the suspect is read at all that copy's samples in that
+    best in its own refitted pose. A suspect with at least three times the reference's faces is
+    also compared with the reference after one Loop subdivision (:func:`hosts.loop_host`; the
+    scheme smooths as it refines). The suspect is then read at all the chosen copy's samples in its
     pose. Returns ``(m, valid, C, (family, k), predictors)`` (``predictors`` None: the reference).
     """
     a = record.arrays
@@ -229,7 +231,8 @@ def _read_against_host(V, F, record: WatermarkRecord, m, valid, C, max_distance:
     Fs = record.input_faces()  # smoothed as the attacker smooths the marked file: without the hole patches
     tried = hosts.search_host(P[sub], normals[sub], C[sub], valid[sub], Vr, Fs, corners[sub], bary[sub], clip,
                               model=pose_model)
-    if min(tried)[2] == 0:
+    upsampled = len(F) >= 3 * len(Fs)
+    if min(tried)[2] == 0 and not upsampled:
         return m, valid, C, ("laplacian", 0), None
     surface = SuspectSurface(V, F)
 
@@ -237,10 +240,25 @@ def _read_against_host(V, F, record: WatermarkRecord, m, valid, C, max_distance:
         mk, ok, Ck = surface.read(points, normals[idx], max_distance, pose)
         return mk, ok & contained[idx], Ck
 
-    series = {family: hosts.SmoothingSeries(Vr, Fs, family) for family in hosts.HOST_FAMILIES}
-    host, pose, _ = hosts.match_host(tried, series, corners[sub], bary[sub], normals[sub], measure, clip,
-                                     model=pose_model)
-    m, valid, C = measure(pose, hosts.on_host(series[host[0]].at(host[1]), corners, bary), slice(None))
+    chosen = None  # (energy, host, samples on it or None, pose)
+    if min(tried)[2]:
+        series = {family: hosts.SmoothingSeries(Vr, Fs, family) for family in hosts.HOST_FAMILIES}
+        host, pose, energy = hosts.match_host(tried, series, corners[sub], bary[sub], normals[sub], measure, clip,
+                                              model=pose_model)
+        chosen = (energy, host, hosts.on_host(series[host[0]].at(host[1]), corners, bary), pose)
+    if upsampled:
+        Pl = hosts.loop_host(P, Vr, Fs, max_distance)
+        pose, energy = hosts.refine_pose(Pl[sub], normals[sub], lambda M: measure(M, Pl[sub]), clip, model=pose_model)
+        plain = float(np.mean(np.clip(m[sub][valid[sub]], -clip, clip) ** 2))
+        if energy < (chosen[0] if chosen else plain):
+            chosen = (energy, ("loop", 1), Pl, pose)
+    if chosen is None:
+        return m, valid, C, ("laplacian", 0), None
+    _, host, Pk, pose = chosen
+    m, valid, C = measure(pose, Pk, slice(None))
+    if host[0] == "loop":
+        fields = np.einsum("ij,ij->i", Pk - P, normals)[:, None]
+        return m, valid, C, host, hosts.host_predictors(P, normals, None, corners, bary, valid, fields=fields)
     return m, valid, C, host, hosts.host_predictors(P, normals, series[host[0]], corners, bary, valid)
 
 

@@ -19,6 +19,12 @@ so it can degrade it the same way and subtract the degraded host instead:
    scales and the twelve first-order pose errors — which :func:`regress_bands` removes from each
    band's carrier values by least squares.
 
+A suspect with at least three times the reference's faces is also compared with the reference after
+one Loop subdivision (:func:`loop_host`): Loop's rule smooths what it refines. At the SMI 2010 budget
+(64 bits, MRMS about 1e-4, ``python benchmarks/bench_smi2010.py``), spot, the cow and bunny-libigl lost
+12 to 18 bits to one Loop step before host matching; they now decode exactly (spot log10 p -13 against
+the best smoothed copy, -35 against the subdivided one).
+
 Nothing here uses the key, and the regression removes a few fixed directions per band (21 of
 hundreds to thousands of carriers), so the keyed signs stay independent of the cleaned values under
 the null hypothesis and the detection keeps its calibration (``tests/test_watermark_hosts.py``).
@@ -35,7 +41,7 @@ from meshmark.plugins.geometry import umbrella_operator
 from meshmark.plugins.register.trimmed import rodrigues
 
 __all__ = ["HOST_SMOOTHING_STEPS", "PREDICTOR_STEPS", "HOST_FAMILIES", "SmoothingSeries", "smoothed_hosts",
-           "search_host", "match_host", "refine_pose", "host_predictors", "regress_bands"]
+           "search_host", "match_host", "refine_pose", "loop_host", "host_predictors", "regress_bands"]
 
 #: smoothing steps the host search tries, in order, per family
 HOST_SMOOTHING_STEPS = (0, 1, 2, 3, 5, 7, 10, 14, 20, 25, 30, 40, 50, 60, 70, 85, 100, 120, 140, 170, 200)
@@ -251,21 +257,37 @@ def match_host(tried: list[tuple[float, str, int]], series: dict, corners: np.nd
     return (family, int(grid[i])), refitted, float(energy)
 
 
-def host_predictors(P: np.ndarray, normals: np.ndarray, series: SmoothingSeries, corners: np.ndarray,
-                    bary: np.ndarray, valid: np.ndarray, *, steps=PREDICTOR_STEPS) -> np.ndarray:
-    """Fields ``(N, 12 + len(steps))`` a degraded suspect's reading is likely made of, besides the mark.
+def host_predictors(P: np.ndarray, normals: np.ndarray, series: SmoothingSeries | None, corners: np.ndarray,
+                    bary: np.ndarray, valid: np.ndarray, *, steps=PREDICTOR_STEPS, fields=None) -> np.ndarray:
+    """Fields ``(N, 12 + q)`` a degraded suspect's reading is likely made of, besides the mark.
 
-    The twelve first-order affine pose errors ``<n, A (p - p̄) + t>`` and the normal displacement
-    ``<p_k - p, n>`` of the reference smoothed ``k`` steps of the *series*' family for each ``k`` of
-    *steps*; 0 where ``valid`` is False (as the reading is).
+    The twelve first-order affine pose errors ``<n, A (p - p̄) + t>``, then either the normal
+    displacement ``<p_k - p, n>`` of the reference smoothed ``k`` steps of the *series*' family for
+    each ``k`` of *steps*, or the given *fields* ``(N, q)``; 0 where ``valid`` is False (as the
+    reading is).
     """
     X = P - P.mean(axis=0)
     cols = [normals[:, i:i + 1] * X for i in range(3)] + [normals]
-    for k in sorted(steps):
+    if fields is not None:
+        cols.append(np.asarray(fields, dtype=np.float64).reshape(P.shape[0], -1))
+    for k in (sorted(steps) if series is not None else ()):
         cols.append(np.einsum("ij,ij->i", on_host(series.at(k), corners, bary) - P, normals)[:, None])
     out = np.concatenate(cols, axis=1)
     out[~valid] = 0.0
     return out
+
+
+def loop_host(P: np.ndarray, V: np.ndarray, F: np.ndarray, max_distance: float) -> np.ndarray:
+    """The samples ``(N, 3)`` moved onto the reference after one Loop subdivision (closest points; a
+    sample with none within *max_distance* stays): a Loop-subdivided suspect is read against it.
+    Loop's vertex rule smooths the surface it refines, by up to about 1e-3 of the diagonal on a
+    mesh of 3,000 vertices, several times the mark."""
+    import igl
+    from meshmark.plugins.attack.connectivity import subdivide
+
+    Vl, Fl = subdivide(V, F, "loop", 1)
+    sqr, _, C = igl.point_mesh_squared_distance(np.ascontiguousarray(P), Vl, Fl)
+    return np.where((np.asarray(sqr) <= max_distance**2)[:, None], np.asarray(C, dtype=np.float64), P)
 
 
 def regress_bands(values: np.ndarray, predictors: np.ndarray, band: np.ndarray) -> np.ndarray:
