@@ -159,3 +159,19 @@ def test_loop_subdivided_suspect_reads_against_the_subdivided_reference():
     assert found.registration["host_smoothing"] == "loop"
     assert found.payload_readable and found.summary()["bit_errors"] == 0
     assert found.log10_p < -25
+
+
+@pytest.mark.models
+def test_host_matched_reading_reads_nothing_at_erased_samples(spot_marked):
+    m = spot_marked
+    arrays = dict(m.record.arrays)
+    contained = np.ones(len(arrays["sample_face"]), dtype="u1")
+    contained[::7] = 0  # as a folded map leaves them
+    arrays["sample_contained"] = contained
+    record = type(m.record)(m.record.header, arrays)
+    Va, Fa = noise.laplacian_smooth(m.mesh.V, m.mesh.F, 50)
+    aligned = align_stage(Mesh(Va, Fa, name="suspect"), record.reference)
+    reading = read_suspect(aligned.V, aligned.F, record, pose_model=aligned.meta["registration"]["kind"])
+    assert reading.host_steps > 0
+    assert not reading.valid[::7].any()
+    assert np.all(reading.field[~reading.valid] == 0.0)

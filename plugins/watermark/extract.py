@@ -238,7 +238,9 @@ def _read_against_host(V, F, record: WatermarkRecord, m, valid, C, max_distance:
 
     def measure(pose, points, idx=sub):
         mk, ok, Ck = surface.read(points, normals[idx], max_distance, pose)
-        return mk, ok & contained[idx], Ck
+        ok &= contained[idx]
+        mk[~ok] = 0.0  # erasures read nothing
+        return mk, ok, Ck
 
     chosen = None  # (energy, host, samples on it or None, pose)
     if min(tried)[2]:
