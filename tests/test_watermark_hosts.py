@@ -175,3 +175,18 @@ def test_host_matched_reading_reads_nothing_at_erased_samples(spot_marked):
     assert reading.host_steps > 0
     assert not reading.valid[::7].any()
     assert np.all(reading.field[~reading.valid] == 0.0)
+
+
+@pytest.mark.models
+def test_spectral_records_read_against_the_plain_host():
+    """The spectral domain's carriers are the smooth fields the refit and the regression would remove: with
+    them the alligator lost its ID after similarity + 0.1 % noise in 3 of 3 trials (bench_real_assets)."""
+    from conftest import real_model
+
+    V, F, _ = read_mesh(real_model("torus.obj"))
+    m = api.embed((V, F), key="hosts key", message="ACME-042")
+    assert m.record.header["domain"] == "spectral"
+    Va, Fa = noise.laplacian_smooth(m.mesh.V, m.mesh.F, 20)
+    aligned = align_stage(Mesh(Va, Fa, name="suspect"), m.record.reference)
+    reading = read_suspect(aligned.V, aligned.F, m.record, pose_model=aligned.meta["registration"]["kind"])
+    assert reading.predictors is None and reading.host_family == "laplacian"

@@ -182,8 +182,10 @@ def read_suspect(V: np.ndarray, F: np.ndarray, record: WatermarkRecord, *, erasu
     With *host_search*, a suspect a smoothed copy of the reference explains better than the
     reference itself is read again against that copy, after re-fitting its pose (*pose_model*, the
     registration's kind) to it, with the smoothing and pose fields as predictors to regress out
-    (:mod:`meshmark.plugins.watermark.hosts`; spread records only: the ``paper`` embedder compares
-    the suspect's points with the reference's).
+    (:mod:`meshmark.plugins.watermark.hosts`; spread records on the sphere only: the ``paper``
+    embedder compares the suspect's points with the reference's, and the spectral domain's carriers
+    are the smooth fields the refit and the regression remove; these read against the best
+    Laplacian host as it is).
     """
     h, a = record.header, record.arrays
     diag = float(h["bbox_diagonal"])
@@ -198,11 +200,13 @@ def read_suspect(V: np.ndarray, F: np.ndarray, record: WatermarkRecord, *, erasu
     if host_search and valid.any():
         Vr, Fr = np.asarray(a["V"]), np.asarray(a["F"])
         corners, bary = Fr[np.asarray(a["sample_face"])], np.asarray(a["sample_bary"])
-        if h.get("embedder") == "spread":
+        if h.get("embedder") == "spread" and h.get("domain", "sphere") == "sphere":
             m, valid, C, host, predictors = _read_against_host(V, F, record, m, valid, C, erasure_rel * diag, clip,
                                                                pose_model)
-        else:  # the paper embedder compares points: the best host's residual, no refit
-            tried = hosts.search_host(P, normals, C, valid, Vr, record.input_faces(), corners, bary, clip, model=pose_model,
+        else:  # the best Laplacian host's residual, no refit: the paper embedder compares points, and on the
+            # spectral domain (whose carriers are the smooth fields the refit and the regression would
+            # remove) the matched reading lost the alligator after 0.1 % noise (bench_real_assets)
+            tried = hosts.search_host(P, normals, C, valid, Vr, record.input_faces(), corners, bary, clip, model=None,
                                       families=("laplacian",))
             host = min(tried)[1:]
             if host[1]:

@@ -143,9 +143,10 @@ def search_host(P: np.ndarray, normals: np.ndarray, C: np.ndarray, valid: np.nda
     V, F : the reference mesh; ``corners`` (N, 3) and ``bary`` (N, 3) place each sample on it.
     clip : float
         Residuals are clipped to ± this before their energy is taken (outliers do not choose).
-    model : str
+    model : str or None
         The registration's model: each host's residual ``<C - p_k, n>`` is taken after the small
-        pose change of this model that fits the suspect to it best (linearized, point-to-plane).
+        pose change of this model that fits the suspect to it best (linearized, point-to-plane);
+        None compares the residuals as they are.
     patience : int
         A family's search stops once this many steps in a row did no better than its best (the
         energy is unimodal in ``k`` in practice; an unattacked suspect stops after ``k = 3``).
@@ -157,7 +158,7 @@ def search_host(P: np.ndarray, normals: np.ndarray, C: np.ndarray, valid: np.nda
         unsmoothed reference once, as ``(energy, families[0], 0)``).
     """
     P, normals, C, corners, bary = P[valid], normals[valid], C[valid], corners[valid], bary[valid]
-    J = _pose_jacobian(_model(model), C - C.mean(axis=0), normals)
+    J = None if model is None else _pose_jacobian(_model(model), C - C.mean(axis=0), normals)
     operator = umbrella_operator(F, V.shape[0])
     tried = []
     for family in families:
@@ -165,7 +166,7 @@ def search_host(P: np.ndarray, normals: np.ndarray, C: np.ndarray, valid: np.nda
         for k, Vk in smoothed_hosts(V, F, steps if family == families[0] else [x for x in steps if x], family, operator):
             r = np.einsum("ij,ij->i", C - (P if k == 0 else on_host(Vk, corners, bary)), normals)
             use = np.abs(r) < clip
-            if use.sum() > 4 * J.shape[1]:
+            if J is not None and use.sum() > 4 * J.shape[1]:
                 r = r + J @ _fit(J[use], r[use])
             energy = float(np.mean(np.clip(r, -clip, clip) ** 2))
             worse = 0 if energy < best else worse + 1
