@@ -184,8 +184,6 @@ def face_area_vectors(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
 
 
-_face_cross = face_area_vectors
-
 
 def face_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """Unit normals of the triangles (right-hand rule on the corner order).
@@ -200,7 +198,7 @@ def face_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     (m, 3) float64
         Zero rows for triangles of zero area.
     """
-    fn = _face_cross(V, F)
+    fn = face_area_vectors(V, F)
     length = np.linalg.norm(fn, axis=1, keepdims=True)
     return fn / np.where(length > 0, length, 1.0)
 
@@ -222,7 +220,7 @@ def vertex_normals(V: np.ndarray, F: np.ndarray, face_cross: np.ndarray | None =
     """
     F = np.asarray(F)
     if face_cross is None:
-        face_cross = _face_cross(V, F)
+        face_cross = face_area_vectors(V, F)
     corners = F.reshape(-1)
     N = np.stack(
         [np.bincount(corners, np.repeat(face_cross[:, k], 3), minlength=len(V)) for k in range(3)], axis=1

@@ -400,7 +400,7 @@ def test_stage_is_registered_by_the_engine():
 
 
 def test_flip_and_split_keeps_a_valid_triangulation():
-    from meshmark.plugins.prepare.repair import _ear_clip, _flip_and_split
+    from meshmark.plugins.prepare.triangulate2d import _ear_clip, _flip_and_split
 
     rng = np.random.default_rng(3)
     k = 30
@@ -462,7 +462,7 @@ def test_prepare_refuses_moebius_strip():
 
 
 def test_refined_patch_recovers_rim_edges_delaunay_misses():
-    from meshmark.plugins.prepare.repair import _refined_patch
+    from meshmark.plugins.prepare.triangulate2d import _refined_patch
     from scipy.spatial import Delaunay
 
     # a U with a narrow slit: the long inner wall (0.95, 0.5)-(0.95, 3) of the left arm is not Delaunay

@@ -13,23 +13,22 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from meshmark.plugins.geometry import signed_volume
 from meshmark.plugins.mesh import Mesh
 from meshmark.plugins.prepare.carry import prepare_as_is  # noqa: E402  (after repair: it imports it)
-from meshmark.plugins.prepare.repair import (
-    Preparation,
+from meshmark.plugins.prepare.cleanup import (
     boundary_loops,
     drop_degenerate_faces,
     drop_duplicate_faces,
     drop_unreferenced_vertices,
-    fill_holes,
     keep_largest_component,
     merge_duplicate_vertices,
     orient_faces,
     orient_outward,
-    prepare_mesh,
-    signed_volume,
     split_pinched_vertices,
 )
+from meshmark.plugins.prepare.holes import fill_holes
+from meshmark.plugins.prepare.repair import Preparation, prepare_mesh
 from meshmark.plugins.prepare.topology import MeshTopologyError, check_sphere_topology, topology_report
 
 __all__ = [

@@ -11,14 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 from meshmark.plugins.mesh import as_mesh_arrays
-from meshmark.plugins.prepare.repair import (
-    Preparation,
-    _compose,
+from meshmark.plugins.prepare.cleanup import (
     drop_degenerate_faces,
     drop_duplicate_faces,
     drop_unreferenced_vertices,
     merge_duplicate_vertices,
 )
+from meshmark.plugins.prepare.repair import Preparation, _compose
 from meshmark.plugins.prepare.topology import MeshTopologyError, topology_report
 
 __all__ = ["prepare_as_is"]

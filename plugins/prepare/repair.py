@@ -23,10 +23,8 @@ from meshmark.plugins.prepare.cleanup import (
     drop_degenerate_faces,
     drop_duplicate_faces,
     drop_unreferenced_vertices,
-    keep_largest_component,
     merge_duplicate_vertices,
     orient_faces,
-    orient_outward,
     raise_non_manifold_edges,
     split_pinched_vertices,
 )
@@ -38,23 +36,8 @@ from meshmark.plugins.prepare.topology import (
     face_components,
     topology_report,
 )
-from meshmark.plugins.prepare.triangulate2d import _ear_clip, _flip_and_split, _refined_patch  # noqa: F401 (tests)
 
-__all__ = [
-    "Preparation",
-    "prepare_mesh",
-    "merge_duplicate_vertices",
-    "drop_unreferenced_vertices",
-    "drop_degenerate_faces",
-    "drop_duplicate_faces",
-    "keep_largest_component",
-    "split_pinched_vertices",
-    "orient_faces",
-    "orient_outward",
-    "signed_volume",
-    "boundary_loops",
-    "fill_holes",
-]
+__all__ = ["Preparation", "prepare_mesh"]
 
 
 # --------------------------------------------------------------------------------------------------

@@ -112,6 +112,22 @@ def _distance_to_polygon(X: np.ndarray, Q: np.ndarray) -> np.ndarray:
     return np.linalg.norm(X[:, None] - nearest, axis=2).min(axis=1)
 
 
+def _edge_owner(tris: list) -> dict:
+    """``{(u, v): triangle}`` for every directed edge of the triangles (list of ``[a, b, c]``)."""
+    return {(t[e], t[(e + 1) % 3]): ti for ti, t in enumerate(tris) for e in range(3)}
+
+
+def _replace_pair(tris: list, owner: dict, ti: int, tj: int, new_i: list, new_j: list) -> None:
+    """Replace triangles ``ti``, ``tj`` (an edge flip) and keep *owner* (:func:`_edge_owner`) in step."""
+    for t in (tris[ti], tris[tj]):
+        for e in range(3):
+            owner.pop((t[e], t[(e + 1) % 3]), None)
+    tris[ti], tris[tj] = new_i, new_j
+    for t, idx in ((new_i, ti), (new_j, tj)):
+        for e in range(3):
+            owner[(t[e], t[(e + 1) % 3])] = idx
+
+
 def _recover_rim(pts: np.ndarray, tri: np.ndarray, k: int) -> np.ndarray | None:
     """Force the rim edges ``(i, i + 1 mod k)`` into a counter-clockwise triangulation by edge flips.
 
@@ -120,10 +136,7 @@ def _recover_rim(pts: np.ndarray, tri: np.ndarray, k: int) -> np.ndarray | None:
     Returns the triangles, or ``None`` when recovery stalls.
     """
     tris = tri.tolist()
-    owner = {}
-    for ti, t in enumerate(tris):
-        for e in range(3):
-            owner[(t[e], t[(e + 1) % 3])] = ti
+    owner = _edge_owner(tris)
     missing = [(i, (i + 1) % k) for i in range(k)
                if (i, (i + 1) % k) not in owner and ((i + 1) % k, i) not in owner]
     if not missing:
@@ -160,13 +173,7 @@ def _recover_rim(pts: np.ndarray, tri: np.ndarray, k: int) -> np.ndarray | None:
             if _cross2(pts[u] - pc, pd - pc) <= 0 or _cross2(pts[v] - pd, pc - pd) <= 0:
                 queue.append((u, v))  # not convex yet: try again after other flips
                 continue
-            for t in (tris[ti], tris[tj]):
-                for e in range(3):
-                    owner.pop((t[e], t[(e + 1) % 3]), None)
-            tris[ti], tris[tj] = [c, u, d], [d, v, c]
-            for t, idx in ((tris[ti], ti), (tris[tj], tj)):
-                for e in range(3):
-                    owner[(t[e], t[(e + 1) % 3])] = idx
+            _replace_pair(tris, owner, ti, tj, [c, u, d], [d, v, c])
             if crosses(c, d, a, b):
                 queue.append((min(c, d), max(c, d)) if (min(c, d), max(c, d)) in owner else (c, d))
         if (a, b) not in owner and (b, a) not in owner:
@@ -236,10 +243,7 @@ def _refined_patch(Q: np.ndarray, heights: np.ndarray, forbidden: set):
 def _flip_away(pts: np.ndarray, tri: np.ndarray, edges: list, forbidden: set, k: int) -> np.ndarray | None:
     """Flip each interior edge of ``edges`` to the other diagonal of its quad (``None`` if impossible)."""
     tris = tri.tolist()
-    owner = {}
-    for ti, t in enumerate(tris):
-        for e in range(3):
-            owner[(t[e], t[(e + 1) % 3])] = ti
+    owner = _edge_owner(tris)
     for u, v in edges:
         if (u, v) not in owner or (v, u) not in owner:
             return None
@@ -251,13 +255,7 @@ def _flip_away(pts: np.ndarray, tri: np.ndarray, edges: list, forbidden: set, k:
             return None
         if (c, d) in owner or (d, c) in owner or (c < k and d < k and (min(c, d), max(c, d)) in forbidden):
             return None
-        for t in (tris[ti], tris[tj]):
-            for e in range(3):
-                owner.pop((t[e], t[(e + 1) % 3]), None)
-        tris[ti], tris[tj] = [c, u, d], [d, v, c]
-        for t, idx in ((tris[ti], ti), (tris[tj], tj)):
-            for e in range(3):
-                owner[(t[e], t[(e + 1) % 3])] = idx
+        _replace_pair(tris, owner, ti, tj, [c, u, d], [d, v, c])
     return np.asarray(tris, dtype=np.int64)
 
 
@@ -284,10 +282,7 @@ def _flip_and_split(Q: np.ndarray, tris: list, forbidden: set, refine: bool):
     h = float(np.linalg.norm(np.roll(Q, -1, axis=0) - Q, axis=1).mean())
 
     def flips() -> None:
-        owner = {}
-        for ti, t in enumerate(tris):
-            for e in range(3):
-                owner[(t[e], t[(e + 1) % 3])] = ti
+        owner = _edge_owner(tris)
         stack = [key for key in owner if key[0] < key[1]]
         budget = 50 * len(tris) + 100
         while stack and budget:
@@ -308,14 +303,7 @@ def _flip_and_split(Q: np.ndarray, tris: list, forbidden: set, refine: bool):
             # the quad a-d-b-c must be strictly convex for both new triangles to stay positive
             if _cross2(pa - pc, pd - pc) <= 0 or _cross2(pb - pd, pc - pd) <= 0:
                 continue
-            for t in (tris[ti], tris[tj]):
-                for e in range(3):
-                    owner.pop((t[e], t[(e + 1) % 3]), None)
-            tris[ti] = [c, a, d]
-            tris[tj] = [d, b, c]
-            for t, idx in ((tris[ti], ti), (tris[tj], tj)):
-                for e in range(3):
-                    owner[(t[e], t[(e + 1) % 3])] = idx
+            _replace_pair(tris, owner, ti, tj, [c, a, d], [d, b, c])
             stack.extend([(min(a, c), max(a, c)), (min(a, d), max(a, d)),
                           (min(b, c), max(b, c)), (min(b, d), max(b, d))])
 
